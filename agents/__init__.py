@@ -1,0 +1,1 @@
+"""SB3 training and evaluation scripts for the GradElastic environments."""

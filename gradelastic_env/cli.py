@@ -1,0 +1,104 @@
+"""The ``gradelastic`` command line.
+
+``gradelastic mesh`` builds a gradational mesh from a primitive or a voxel file and
+prints its summary. Bad input exits with status 2 and a one-line message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .voxels import SHAPES
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (and exit status 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gradelastic", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    mesh = sub.add_parser("mesh", help="build a gradational mesh and print its summary")
+    source = mesh.add_mutually_exclusive_group(required=True)
+    source.add_argument("--shape", choices=sorted(SHAPES), help="a voxel primitive")
+    source.add_argument("--voxels", metavar="FILE", help="a .png mask or a .npy array")
+    mesh.add_argument("--dim", type=int, choices=(2, 3), default=None,
+                      help="dimensions of the primitive (default 2)")
+    mesh.add_argument("--size", type=int, default=None,
+                      help="size of the primitive in voxels (default 16)")
+    mesh.add_argument("--threshold", type=float, default=None,
+                      help="for a scalar .npy volume: material where value >= T")
+    mesh.add_argument("--grade", type=_non_negative_int, default=0,
+                      help="width of the fine band beside the surface, in units (default 0)")
+    mesh.add_argument("--max-level", type=_non_negative_int, default=None,
+                      help="levels of units allowed; 0 = one element per voxel (default: no cap)")
+    mesh.add_argument("--json", action="store_true", help="print one JSON object")
+    mesh.add_argument("--png", metavar="OUT", help="write a picture of a 2D mesh")
+    return parser
+
+
+def _run_mesh(args: argparse.Namespace) -> int:
+    from .mesh import build_mesh
+    from .voxels import load_voxels, make_shape
+
+    if args.shape is not None:
+        if args.threshold is not None:
+            raise ValueError("--threshold applies to --voxels FILE, not to --shape")
+        grid = make_shape(args.shape, args.dim or 2, 16 if args.size is None else args.size)
+    else:
+        if args.dim is not None or args.size is not None:
+            raise ValueError("--dim and --size apply to --shape, not to --voxels FILE")
+        grid = load_voxels(args.voxels, threshold=args.threshold)
+    if args.png and grid.ndim != 2:
+        raise ValueError(f"--png draws 2D meshes only, the voxels are {grid.ndim}D")
+    mesh = build_mesh(grid, grade=args.grade, max_level=args.max_level)
+    summary = mesh.summary()
+    if mesh.bodies > 1:
+        print(f"note: the voxels form {mesh.bodies} separate bodies (face-connected pieces)",
+              file=sys.stderr)
+    if args.png:
+        from .mesh_figure import save_mesh_png
+
+        save_mesh_png(mesh, args.png)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        width = max(len(k) for k in summary)
+        for key, value in summary.items():
+            print(f"{key:<{width}}  {value}")
+        if args.png:
+            print(f"{'picture':<{width}}  {args.png}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "mesh":
+            return _run_mesh(args)
+    except (ValueError, OSError) as exc:
+        print(f"gradelastic {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    parser.error(f"unknown command {args.command!r}")
+    return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
