@@ -188,6 +188,18 @@ def _label_elements(
     return labels, np.concatenate(levels) if levels else np.zeros(0, dtype=np.int64)
 
 
+def _sorted_unique(values: np.ndarray) -> np.ndarray:
+    """Sorted distinct values (sort + neighbour test: much faster than a hash
+    ``np.unique`` on millions of large keys)."""
+    values = np.sort(values, kind="stable")
+    if values.size == 0:
+        return values
+    keep = np.empty(values.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(values[1:], values[:-1], out=keep[1:])
+    return values[keep]
+
+
 def _trailing_zeros(values: np.ndarray, cap: int) -> np.ndarray:
     """Number of trailing zero bits of non-negative ints, ``cap`` for zero."""
     out = np.full(values.shape, cap, dtype=np.int64)
@@ -422,7 +434,7 @@ def build_mesh(
     pair_element = slot_labels[:, points]
     pair_vertex = point_base[points][None, :] + comp_labels[pattern[points]].T
     keep = pair_element >= 0
-    keys = np.unique(pair_element[keep] * n_vertices + pair_vertex[keep])
+    keys = _sorted_unique(pair_element[keep] * n_vertices + pair_vertex[keep])
     entry_element = keys // n_vertices
     element_vertices = keys % n_vertices
 
@@ -517,7 +529,7 @@ def build_mesh(
         loop_offsets, loop_vertices = _chain_loops(surface_edges, n_vertices)
         surface_edges = np.stack([loop_vertices, _next_in_loops(loop_offsets, loop_vertices)], 1)
         surface_faces = np.zeros((0, 4), dtype=np.int64)
-        surface_vertices = np.unique(loop_vertices)
+        surface_vertices = _sorted_unique(loop_vertices)
     else:
         faces = []
         for vox, k, side in boundary_faces:
@@ -534,7 +546,7 @@ def build_mesh(
         surface_edges = np.zeros((0, 2), dtype=np.int64)
         loop_offsets = np.zeros(1, dtype=np.int64)
         loop_vertices = np.zeros(0, dtype=np.int64)
-        surface_vertices = np.unique(surface_faces)
+        surface_vertices = _sorted_unique(surface_faces.ravel())
 
     arrays = dict(
         voxels=grid,
@@ -581,7 +593,7 @@ def _chain_loops(edges: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.nda
     """Chain directed surface edges into closed loops (CSR), each starting at its
     smallest vertex id, loops in order of that id."""
     nxt = np.full(n_vertices, -1, dtype=np.int64)
-    if np.unique(edges[:, 0]).size != len(edges):
+    if _sorted_unique(edges[:, 0]).size != len(edges):
         raise AssertionError("a surface vertex has two outgoing edges")
     nxt[edges[:, 0]] = edges[:, 1]
     seen = np.zeros(n_vertices, dtype=bool)
