@@ -4,8 +4,13 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# numba's cache (cache=True) is keyed on each kernel's own file only: a kernel that
+# calls kernels of another module keeps stale machine code when that module
+# changes. Drop the package's cache whenever any of its sources is newer.
+NUMBA_STAMP := gradelastic_env/__pycache__/.numba-sources
+PACKAGE_SOURCES := $(wildcard gradelastic_env/*.py gradelastic_env/*/*.py)
 
-.PHONY: test demo install lint clean
+.PHONY: test demo install lint clean clean-cache
 
 install: $(STAMP)
 
@@ -15,15 +20,23 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-test: $(STAMP)
+$(NUMBA_STAMP): $(PACKAGE_SOURCES)
+	find gradelastic_env -name '*.nbi' -delete -o -name '*.nbc' -delete
+	mkdir -p $(dir $@) && touch $@
+
+test: $(STAMP) $(NUMBA_STAMP)
 	$(PY) -m pytest -q
 
-demo: $(STAMP)
+demo: $(STAMP) $(NUMBA_STAMP)
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 3 --size 10
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 2 --size 32 --png mesh_ball2d.png
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-clean:
+clean-cache:
+	find gradelastic_env -name '*.nbi' -delete -o -name '*.nbc' -delete
+	rm -f $(NUMBA_STAMP)
+
+clean: clean-cache
 	rm -rf $(VENV) build *.egg-info

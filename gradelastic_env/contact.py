@@ -1,0 +1,553 @@
+"""Contact of the rigid manipulator with the body's surface (DESIGN.md §5).
+
+The manipulator is a *kinematic* circle (2D) or sphere (3D): the caller sets its
+centre and velocity for the current sub-step, and the body answers. Contact is
+tested against surface *edges* (2D) and surface *triangles* (3D), not only against
+vertices, so the circle cannot slip between two vertices.
+
+Array layout (``V`` vertices, ``d`` dimensions, float64 unless stated):
+
+* ``x (V, d)``, ``v (V, d)`` — vertex positions [length] and velocities
+  [length/s]; both are updated **in place**;
+* ``inv_mass (V,)`` — ``1 / m_i`` [1/mass]; ``0`` pins a vertex (it is never moved
+  by the contact and takes its share of the impulse into its support);
+* ``surface_edges (S, 2) int64`` — 2D, directed with the material on the *left*,
+  so the outward normal of ``a -> b`` is ``(b - a)`` turned clockwise,
+  ``(dy, -dx) / |b - a|``;
+* ``surface_tris (T, 3) int64`` — 3D, counter-clockwise seen from outside (the
+  outward normal is ``(b - a) x (c - a)``); build it once with
+  :func:`surface_triangles` from the mesh's quads;
+* ``center (d,)`` [length], ``velocity (d,)`` [length/s] — the manipulator, already
+  moved to where it is at the end of this sub-step;
+* ``force_out (d,)`` — written with the force *on the manipulator* averaged over
+  the sub-step, ``-impulse_on_body / dt`` [mass·length/s²].
+
+Algorithm (per call; position-based, like the projection step of PBD):
+
+1. For every surface edge (triangle) whose bounding box comes within ``radius``
+   of the centre (the cheap bound), find the closest point ``p`` of the element to
+   the centre, with barycentric coordinates ``b_j``. Only elements with the centre
+   on their *outward* side are considered: a centre behind the element (inside
+   the body) is ignored, so a manipulator cannot pull a vertex through from
+   inside, and a centre that got inside the body produces no force at all rather
+   than a huge one. The element is *in contact* when it penetrates
+   (``depth = radius - |p - c| > tol``) or when it touches (within ``tol`` of
+   ``radius``) and its contact point approaches the centre faster than
+   ``tol / dt`` (it would penetrate by more than ``tol`` in the next sub-step);
+   ``tol = DEPTH_TOLERANCE · radius``.
+2. A penetrating element's vertices move along the contact normal
+   ``n = (p - c) / |p - c|`` so that ``p`` ends at distance ``radius``:
+   ``Δx_j = w_j b_j / Σ_k b_k² w_k · depth`` (``w = inv_mass``), the
+   least-mass-weighted change that moves ``p`` by ``depth``.
+3. Velocities: the relative velocity of ``p`` with respect to the manipulator
+   loses its approaching normal component (perfectly inelastic), and its
+   tangential part is reduced by Coulomb friction, the tangential impulse clamped
+   to ``friction ×`` the normal impulse. The impulse ``J`` at ``p`` is shared as
+   ``Δv_j = w_j b_j J``, so the body's momentum changes by exactly ``J`` when no
+   vertex of the element is pinned (a pinned vertex passes its share ``b_j J`` to
+   its support; ``force_out`` always reports the full ``-ΣJ / dt``).
+
+Shared vertices and edges: elements are resolved **one after the other, in
+place** (Gauss–Seidel). When the circle touches the vertex between two edges, the
+first edge moves that vertex out to exactly ``radius`` and sets its normal
+relative velocity to zero, so the second edge sees neither penetration nor
+approach and adds nothing: the vertex is pushed once (the *max* of the two
+corrections, not their sum) and the impulse is counted once. Moving an
+element's vertices out along ``n`` can only increase their distance to the
+centre (``p`` is the closest point of a convex set), but it can tilt a
+neighbouring element back in, and a neighbour's impulse (friction in particular)
+can make an already resolved contact approach again, so the sweep repeats, up to
+``CONTACT_PASSES`` times, until a sweep finds no contact. Fully pinned elements
+cannot be resolved and are skipped.
+
+Order: the first sweep starts with a read-only scan that finds the deepest
+element (and ends the call at once when nothing is within reach, so a sub-step
+without contact costs one scan of the surface). That element is resolved first,
+then the others in storage order; later sweeps (clean-up of small residuals)
+run in storage order. Resolving a shallow vertex contact before the deep face contact next to
+it would push the shared vertex sideways along the tilted vertex normal; starting
+at the deepest cuts the resulting order dependence of the force: for a flat row
+pressed by a circle, reversing the edge order changed the force by up to ~23% of
+the normal force in storage order, ~7% deepest-first. It is not zero (a circle
+pressed straight down over a row's vertex feels ~5% sideways, mirrored when the
+order is reversed): Gauss–Seidel without per-contact accumulated impulses, which
+would need scratch storage, is order-dependent, and these kernels allocate
+nothing per call. Momentum is exact whatever the order.
+
+Tunnelling is prevented by the caller, not here: the manipulator must not move
+more than a fraction of ``min(radius, voxel_size)`` per sub-step (see
+:func:`manipulator_substep_bound`), so a penetration is always shallow and seen
+from the outward side. The projection adds no stiffness to the stability bound
+of DESIGN.md §3.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "CONTACT_PASSES",
+    "DEPTH_TOLERANCE",
+    "circle_contact",
+    "manipulator_substep_bound",
+    "sphere_contact",
+    "surface_triangles",
+]
+
+#: Maximum Gauss–Seidel sweeps over the surface per call. One sweep resolves an
+#: isolated contact exactly; the others settle neighbours that tilt back in.
+CONTACT_PASSES = 8
+
+#: Penetrations shallower than this fraction of the radius are left alone: they
+#: are round-off from the previous correction (a resolved contact sits at exactly
+#: ``radius``), and re-resolving them would only inflate the contact count.
+DEPTH_TOLERANCE = 1e-9
+
+# A closest point closer than this fraction of the radius to the centre has no
+# usable direction ``p - c``; the element's inward normal is used instead.
+_DEGENERATE = 1e-12
+
+
+def manipulator_substep_bound(
+    speed: float, radius: float, voxel_size: float, fraction: float = 0.25
+) -> float:
+    """Largest sub-step [s] that keeps the manipulator from tunnelling.
+
+    The manipulator may move at most ``fraction * min(radius, voxel_size)`` per
+    sub-step, so it can neither jump over a surface edge (one voxel long) nor get
+    its centre past the surface before the contact sees it. ``speed`` is the
+    manipulator's maximum speed [length/s]; a speed of zero gives ``inf`` (the
+    manipulator sets no limit). The world takes the minimum with the elastic
+    stability step.
+    """
+    speed = float(speed)
+    radius = float(radius)
+    voxel_size = float(voxel_size)
+    fraction = float(fraction)
+    if not (math.isfinite(speed) and speed >= 0.0):
+        raise ValueError(f"speed must be finite and >= 0, got {speed}")
+    if not (math.isfinite(radius) and radius > 0.0):
+        raise ValueError(f"radius must be finite and > 0, got {radius}")
+    if not (math.isfinite(voxel_size) and voxel_size > 0.0):
+        raise ValueError(f"voxel_size must be finite and > 0, got {voxel_size}")
+    if not (0.0 < fraction <= 1.0):
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    if speed == 0.0:
+        return math.inf
+    return fraction * min(radius, voxel_size) / speed
+
+
+def surface_triangles(surface_faces: np.ndarray) -> np.ndarray:
+    """Split the mesh's surface quads into triangles, keeping the outward side.
+
+    ``surface_faces (F, 4)`` quads with corners ``q0 q1 q2 q3`` in right-hand
+    order around the outward normal become ``(2F, 3) int64`` triangles: row ``2f``
+    is ``(q0, q1, q2)`` and row ``2f + 1`` is ``(q0, q2, q3)`` (split along the
+    ``q0``–``q2`` diagonal), both with the quad's cyclic order and so the same
+    outward normal. Call it once per mesh, not per step.
+    """
+    faces = np.asarray(surface_faces)
+    if faces.ndim != 2 or faces.shape[1] != 4:
+        raise ValueError(f"surface_faces must have shape (F, 4), got {faces.shape}")
+    faces = faces.astype(np.int64, copy=False)
+    tris = np.empty((2 * len(faces), 3), dtype=np.int64)
+    tris[0::2] = faces[:, [0, 1, 2]]
+    tris[1::2] = faces[:, [0, 2, 3]]
+    return tris
+
+
+@njit(cache=True)
+def _add(arr, j, s, nx, ny, nz, d):
+    """``arr[j] += s * n`` for a ``d``-vector ``n`` given as three scalars."""
+    arr[j, 0] += s * nx
+    arr[j, 1] += s * ny
+    if d == 3:
+        arr[j, 2] += s * nz
+
+
+@njit(cache=True)
+def _resolve(
+    x, v, inv_mass, nvert, i0, i1, i2, b0, b1, b2, nx, ny, nz, depth, tol, vtol, mvel, friction
+):
+    """Resolve one contact of an edge (``nvert = 2``) or triangle (``nvert = 3``).
+
+    ``b*`` are the barycentric coordinates of the closest point, ``n`` the unit
+    contact normal pointing from the manipulator's centre into the body and
+    ``depth = radius - distance`` (it may be slightly negative inside the touching
+    skin). It is a contact when penetrating deeper than ``tol`` or approaching
+    faster than ``vtol``; then the penetration is removed (if deeper than
+    ``tol``) and the velocity projected (if approaching at all). Returns
+    ``(contact, Jx, Jy, Jz)`` with ``J`` the impulse given to the body at the
+    contact point.
+    """
+    d = x.shape[1]
+    w0 = inv_mass[i0]
+    w1 = inv_mass[i1]
+    w2 = 0.0
+    if nvert == 3:
+        w2 = inv_mass[i2]
+    else:
+        b2 = 0.0
+    # Σ b_k² w_k: how far the contact point moves per unit of correction (and how
+    # much its velocity changes per unit impulse). Zero only if all are pinned.
+    wsum = b0 * b0 * w0 + b1 * b1 * w1 + b2 * b2 * w2
+    if not wsum > 0.0:
+        return False, 0.0, 0.0, 0.0
+
+    # Relative velocity of the contact point with respect to the manipulator.
+    rx = b0 * v[i0, 0] + b1 * v[i1, 0] - mvel[0]
+    ry = b0 * v[i0, 1] + b1 * v[i1, 1] - mvel[1]
+    rz = 0.0
+    if nvert == 3:
+        rx += b2 * v[i2, 0]
+        ry += b2 * v[i2, 1]
+    if d == 3:
+        rz = b0 * v[i0, 2] + b1 * v[i1, 2] - mvel[2]
+        if nvert == 3:
+            rz += b2 * v[i2, 2]
+    vn = rx * nx + ry * ny + rz * nz
+    penetrating = depth > tol
+    if not (penetrating or vn < -vtol):
+        return False, 0.0, 0.0, 0.0
+
+    if penetrating:
+        # Positions: move the contact point out by exactly ``depth``.
+        s = depth / wsum
+        _add(x, i0, w0 * b0 * s, nx, ny, nz, d)
+        _add(x, i1, w1 * b1 * s, nx, ny, nz, d)
+        if nvert == 3:
+            _add(x, i2, w2 * b2 * s, nx, ny, nz, d)
+
+    if not vn < 0.0:
+        # Separating or sliding: no normal impulse, hence (Coulomb) no friction.
+        return True, 0.0, 0.0, 0.0
+
+    # Normal impulse that cancels the approach, then friction capped by it.
+    jn = -vn / wsum
+    tx = rx - vn * nx
+    ty = ry - vn * ny
+    tz = rz - vn * nz
+    vt = math.sqrt(tx * tx + ty * ty + tz * tz)
+    jx = jn * nx
+    jy = jn * ny
+    jz = jn * nz
+    if vt > 0.0 and friction > 0.0:
+        jt = min(vt / wsum, friction * jn)  # full stop, or sliding at the cone
+        jx -= jt * tx / vt
+        jy -= jt * ty / vt
+        jz -= jt * tz / vt
+
+    _add(v, i0, w0 * b0, jx, jy, jz, d)
+    _add(v, i1, w1 * b1, jx, jy, jz, d)
+    if nvert == 3:
+        _add(v, i2, w2 * b2, jx, jy, jz, d)
+    return True, jx, jy, jz
+
+
+@njit(cache=True)
+def _check_args(radius, friction, dt):
+    if not dt > 0.0:
+        raise ValueError("dt must be > 0")
+    if not friction >= 0.0:
+        raise ValueError("friction must be >= 0")
+    if not radius >= 0.0:
+        raise ValueError("radius must be >= 0")
+
+
+@njit(cache=True)
+def _edge_geometry(x, surface_edges, e, cx, cy, r, rs):
+    """Contact geometry of edge ``e`` with the circle ``(c, r)``.
+
+    Returns ``(hit, t, nx, ny, depth)``: ``hit`` when the edge comes within the
+    touching skin ``rs`` of the centre *from its outward side*; ``t`` the
+    barycentric coordinate of the closest point ``p = (1 - t) x_a + t x_b``; ``n``
+    the unit normal from the centre towards ``p``; ``depth = r - |p - c|``.
+    """
+    a = surface_edges[e, 0]
+    b = surface_edges[e, 1]
+    ax = x[a, 0]
+    ay = x[a, 1]
+    bx = x[b, 0]
+    by = x[b, 1]
+    # Cheap bound: the edge's box must reach into the circle's box.
+    if min(ax, bx) > cx + rs or max(ax, bx) < cx - rs:
+        return False, 0.0, 0.0, 0.0, 0.0
+    if min(ay, by) > cy + rs or max(ay, by) < cy - rs:
+        return False, 0.0, 0.0, 0.0, 0.0
+    ex = bx - ax
+    ey = by - ay
+    l2 = ex * ex + ey * ey
+    t = 0.0
+    if l2 > 0.0:
+        t = ((cx - ax) * ex + (cy - ay) * ey) / l2
+        t = min(max(t, 0.0), 1.0)
+    dx = ax + t * ex - cx  # centre -> closest point
+    dy = ay + t * ey - cy
+    dist2 = dx * dx + dy * dy
+    if not dist2 < rs * rs:  # also skips NaN; divergence is the world's check
+        return False, 0.0, 0.0, 0.0, 0.0
+    dist = math.sqrt(dist2)
+    if dist > _DEGENERATE * r:
+        # Outward side: (c - p) · (ey, -ex) > 0. Behind the edge the centre is
+        # inside the body; pushing would pull the edge through.
+        if not (ey * dx - ex * dy) < 0.0:
+            return False, 0.0, 0.0, 0.0, 0.0
+        return True, t, dx / dist, dy / dist, r - dist
+    if not l2 > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    # Centre on the edge: push along the inward normal (-ey, ex).
+    ln = math.sqrt(l2)
+    return True, t, -ey / ln, ex / ln, r - dist
+
+
+@njit(cache=True)
+def circle_contact(
+    x, v, inv_mass, surface_edges, center, velocity, radius, friction, dt, force_out
+):
+    """Resolve the contact of a kinematic circle with the body's surface edges (2D).
+
+    See the module docstring for the array layout and the algorithm. ``x`` and
+    ``v`` are updated in place, ``force_out (2,)`` receives the force on the
+    circle [mass·length/s²] (``-impulse / dt``). ``radius >= 0`` [length];
+    ``friction`` is the Coulomb coefficient ``μ >= 0``; ``dt > 0`` the sub-step
+    [s], which also sets the approach-speed tolerance ``tol / dt``. Returns the
+    number of edges in contact: the largest number resolved in one sweep
+    (normally the first), where an edge whose contact was already settled by a
+    neighbour sharing the vertex does not count.
+    """
+    _check_args(radius, friction, dt)
+    cx = center[0]
+    cy = center[1]
+    r = radius
+    tol = DEPTH_TOLERANCE * r
+    vtol = tol / dt  # an approach that would open less than ``tol`` next sub-step
+    rs = r + tol  # touching skin: resolved contacts sit at exactly ``r``
+    ix = 0.0
+    iy = 0.0
+    contacts = 0
+    n_edges = surface_edges.shape[0]
+    for sweep in range(CONTACT_PASSES):
+        # First sweep: a read-only scan — anything within reach? which is deepest?
+        first = -1
+        if sweep == 0:
+            deepest = tol
+            near = False
+            for e in range(n_edges):
+                hit, t, nx, ny, depth = _edge_geometry(x, surface_edges, e, cx, cy, r, rs)
+                if hit:
+                    near = True
+                    if depth > deepest:
+                        deepest = depth
+                        first = e
+            if not near:
+                break  # nothing within reach: force 0, one scan spent
+        resolved = 0
+        # The deepest edge first, then the others in storage order.
+        for k in range(-1, n_edges):
+            e = k
+            if k < 0:
+                if first < 0:
+                    continue
+                e = first
+            elif k == first:
+                continue  # already done this sweep; the next sweep re-checks it
+            hit, t, nx, ny, depth = _edge_geometry(x, surface_edges, e, cx, cy, r, rs)
+            if not hit:
+                continue
+            a = surface_edges[e, 0]
+            b = surface_edges[e, 1]
+            ok, jx, jy, _ = _resolve(
+                x, v, inv_mass, 2, a, b, a, 1.0 - t, t, 0.0,
+                nx, ny, 0.0, depth, tol, vtol, velocity, friction,
+            )
+            if ok:
+                resolved += 1
+                ix += jx
+                iy += jy
+        contacts = max(contacts, resolved)
+        if resolved == 0:
+            break
+    force_out[0] = -ix / dt
+    force_out[1] = -iy / dt
+    return contacts
+
+
+@njit(cache=True)
+def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Barycentric coordinates ``(u, v, w)`` of the point of triangle ``abc``
+    closest to ``p`` (Ericson, *Real-Time Collision Detection*, §5.1.5)."""
+    abx = bx - ax
+    aby = by - ay
+    abz = bz - az
+    acx = cx - ax
+    acy = cy - ay
+    acz = cz - az
+    apx = px - ax
+    apy = py - ay
+    apz = pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 1.0, 0.0, 0.0  # vertex a
+    bpx = px - bx
+    bpy = py - by
+    bpz = pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return 0.0, 1.0, 0.0  # vertex b
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        s = d1 / (d1 - d3)
+        return 1.0 - s, s, 0.0  # edge ab
+    cpx = px - cx
+    cpy = py - cy
+    cpz = pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return 0.0, 0.0, 1.0  # vertex c
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        s = d2 / (d2 - d6)
+        return 1.0 - s, 0.0, s  # edge ac
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        s = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return 0.0, 1.0 - s, s  # edge bc
+    total = va + vb + vc
+    if not total != 0.0:  # degenerate (zero-area) triangle that slipped through
+        return 1.0, 0.0, 0.0
+    s = vb / total
+    u = vc / total
+    return 1.0 - s - u, s, u  # interior
+
+
+@njit(cache=True)
+def _tri_geometry(x, surface_tris, f, qx, qy, qz, r, rs):
+    """Contact geometry of triangle ``f`` with the sphere ``(q, r)``.
+
+    Returns ``(hit, u, s, w, nx, ny, nz, depth)``: ``hit`` when the triangle
+    comes within the touching skin ``rs`` of the centre *from its outward side*;
+    ``(u, s, w)`` the barycentric coordinates of the closest point ``p``; ``n``
+    the unit normal from the centre towards ``p``; ``depth = r - |p - q|``.
+    """
+    a = surface_tris[f, 0]
+    b = surface_tris[f, 1]
+    c = surface_tris[f, 2]
+    ax = x[a, 0]
+    ay = x[a, 1]
+    az = x[a, 2]
+    bx = x[b, 0]
+    by = x[b, 1]
+    bz = x[b, 2]
+    cx = x[c, 0]
+    cy = x[c, 1]
+    cz = x[c, 2]
+    # Cheap bound: the triangle's box must reach into the sphere's box.
+    if min(ax, bx, cx) > qx + rs or max(ax, bx, cx) < qx - rs:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if min(ay, by, cy) > qy + rs or max(ay, by, cy) < qy - rs:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if min(az, bz, cz) > qz + rs or max(az, bz, cz) < qz - rs:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    u, s, w = _closest_on_triangle(qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz)
+    dx = u * ax + s * bx + w * cx - qx  # centre -> closest point
+    dy = u * ay + s * by + w * cy - qy
+    dz = u * az + s * bz + w * cz - qz
+    dist2 = dx * dx + dy * dy + dz * dz
+    if not dist2 < rs * rs:  # also skips NaN
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    dist = math.sqrt(dist2)
+    # Outward normal (b - a) x (c - a), unnormalised.
+    e1x = bx - ax
+    e1y = by - ay
+    e1z = bz - az
+    e2x = cx - ax
+    e2y = cy - ay
+    e2z = cz - az
+    mx = e1y * e2z - e1z * e2y
+    my = e1z * e2x - e1x * e2z
+    mz = e1x * e2y - e1y * e2x
+    if dist > _DEGENERATE * r:
+        # Outward side: (q - p) · m > 0, i.e. d · m < 0.
+        if not (dx * mx + dy * my + dz * mz) < 0.0:
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return True, u, s, w, dx / dist, dy / dist, dz / dist, r - dist
+    lm = math.sqrt(mx * mx + my * my + mz * mz)
+    if not lm > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    # Centre on the triangle: push along the inward normal.
+    return True, u, s, w, -mx / lm, -my / lm, -mz / lm, r - dist
+
+
+@njit(cache=True)
+def sphere_contact(
+    x, v, inv_mass, surface_tris, center, velocity, radius, friction, dt, force_out
+):
+    """Resolve the contact of a kinematic sphere with the surface triangles (3D).
+
+    The 3D counterpart of :func:`circle_contact`, over ``surface_tris (T, 3)``
+    (from :func:`surface_triangles`). ``force_out (3,)`` receives the force on the
+    sphere. Returns the number of triangles in contact (largest per sweep).
+    """
+    _check_args(radius, friction, dt)
+    qx = center[0]
+    qy = center[1]
+    qz = center[2]
+    r = radius
+    tol = DEPTH_TOLERANCE * r
+    vtol = tol / dt
+    rs = r + tol
+    ix = 0.0
+    iy = 0.0
+    iz = 0.0
+    contacts = 0
+    n_tris = surface_tris.shape[0]
+    for sweep in range(CONTACT_PASSES):
+        first = -1
+        if sweep == 0:
+            deepest = tol
+            near = False
+            for f in range(n_tris):
+                hit, u, s, w, nx, ny, nz, depth = _tri_geometry(
+                    x, surface_tris, f, qx, qy, qz, r, rs
+                )
+                if hit:
+                    near = True
+                    if depth > deepest:
+                        deepest = depth
+                        first = f
+            if not near:
+                break  # nothing within reach: force 0, one scan spent
+        resolved = 0
+        for k in range(-1, n_tris):
+            f = k
+            if k < 0:
+                if first < 0:
+                    continue
+                f = first
+            elif k == first:
+                continue  # already done this sweep; the next sweep re-checks it
+            hit, u, s, w, nx, ny, nz, depth = _tri_geometry(x, surface_tris, f, qx, qy, qz, r, rs)
+            if not hit:
+                continue
+            ok, jx, jy, jz = _resolve(
+                x, v, inv_mass, 3, surface_tris[f, 0], surface_tris[f, 1], surface_tris[f, 2],
+                u, s, w, nx, ny, nz, depth, tol, vtol, velocity, friction,
+            )
+            if ok:
+                resolved += 1
+                ix += jx
+                iy += jy
+                iz += jz
+        contacts = max(contacts, resolved)
+        if resolved == 0:
+            break
+    force_out[0] = -ix / dt
+    force_out[1] = -iy / dt
+    force_out[2] = -iz / dt
+    return contacts

@@ -1,0 +1,743 @@
+"""The simulated world: an elastic body, optional gravity, floor, walls, table friction
+and a kinematic rigid manipulator, advanced by symplectic Euler (DESIGN.md §3, §5).
+
+:class:`World` is plain Python orchestration: it checks the settings (without numba),
+owns the state and the workspaces (allocated once), derives the sub-step from the
+stability bound, and hands one whole control step to the fused kernel
+:func:`_advance`, which loops over the sub-steps calling the kernels of
+:mod:`gradelastic_env.elastic` and :mod:`gradelastic_env.contact`.
+
+Sub-step (``dt``) of one control step of ``T`` seconds::
+
+    ω² = max_i Σ_{e∋i} k_e / m_i            (upper bound of the stiffness spectrum)
+    γ  = damping + table_drag               (largest damping rate of a vertex)
+    dt_el = (-γ + sqrt(γ² + 4ω²)) / ω²      (symplectic Euler stable: (ωdt)² + 2γdt < 4;
+                                             = 2/ω without damping)
+    dt_max = min(safety_factor · dt_el,
+                 step_fraction · min(radius, voxel_size) / max_speed)   (no tunnelling)
+    substeps = ceil(T / dt_max), dt = T / substeps
+
+Sub-step order: element forces (elastic + damping; plastic creep), per-vertex gather
+and ``v += dt a; x += dt v`` with table friction and the half-planes, then the
+manipulator moves by ``velocity · dt`` and its contact is resolved.
+
+Divergence: every sub-step's elastic energy is checked (outside any fastmath code)
+against a blow-up bound, and positions/velocities are checked for finiteness after the
+control step. On failure the state from before the control step is restored and
+:class:`SimulationDiverged` is raised.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from . import contact as _contact_module
+from . import elastic as _elastic_module
+from .contact import circle_contact, manipulator_substep_bound, sphere_contact, surface_triangles
+from .elastic import (
+    element_energy,
+    element_forces,
+    element_pass,
+    rest_determinants,
+    vertex_pass,
+    vertex_update,
+)
+from .mesh import Mesh
+
+__all__ = [
+    "World",
+    "WorldState",
+    "StepResult",
+    "HalfPlane",
+    "Plasticity",
+    "Manipulator",
+    "SimulationDiverged",
+]
+
+
+class SimulationDiverged(RuntimeError):
+    """The simulation produced a non-finite value or an energy blow-up.
+
+    The world has been rolled back to its state before the failed control step;
+    ``substep`` is the sub-step at which it was detected and ``reason`` says what.
+    """
+
+    def __init__(self, message: str, substep: int = -1, reason: str = ""):
+        super().__init__(message)
+        self.substep = substep
+        self.reason = reason
+
+
+# ----------------------------------------------------------------------------------
+# Settings
+# ----------------------------------------------------------------------------------
+
+
+def _positive(name: str, value, allow_zero: bool = False, allow_inf: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    ok = value >= 0.0 if allow_zero else value > 0.0
+    if not ok or math.isnan(value) or (math.isinf(value) and not allow_inf):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
+    return value
+
+
+def _vector(name: str, value, dim: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (dim,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite vector of length {dim}, got {value!r}")
+    return arr.copy()
+
+
+@dataclass(frozen=True)
+class HalfPlane:
+    """The allowed side ``normal · x >= offset`` of a floor or wall, with Coulomb
+    ``friction`` (μ >= 0). ``normal`` is normalised by the world."""
+
+    normal: Sequence[float]
+    offset: float = 0.0
+    friction: float = 0.5
+
+
+@dataclass(frozen=True)
+class Plasticity:
+    """Plastic creep of the rest shape (DESIGN.md §2).
+
+    An element whose strain ``sqrt(Σ|Rᵀp - q|² / Σ|q|²)`` exceeds ``yield_strain``
+    moves its rest offsets toward ``Rᵀp`` at ``creep`` per second (scaled by how far
+    past the yield it is), never further than ``cap`` (relative RMS change from the
+    original rest shape), and keeps its rest area/volume.
+    """
+
+    yield_strain: float = 0.05
+    creep: float = 20.0
+    cap: float = 0.6
+
+
+@dataclass(frozen=True)
+class Manipulator:
+    """A kinematic rigid circle (sphere in 3D) moved by the caller.
+
+    ``position``: initial centre; ``max_speed``: the largest speed it may be given
+    (the sub-step keeps its per-sub-step move below ``step_fraction ·
+    min(radius, voxel_size)``); ``friction``: Coulomb μ against the body.
+    """
+
+    radius: float
+    position: Sequence[float]
+    max_speed: float = 1.0
+    friction: float = 0.5
+    step_fraction: float = 0.25
+
+
+@dataclass
+class WorldState:
+    """Everything that evolves: enough to restore a world exactly.
+
+    ``positions, velocities (V, d)``; ``rotations (E, 1)`` 2D angle θ or ``(E, 4)`` 3D
+    quaternion ``(w, x, y, z)`` (the warm start); ``rest_offsets (nnz, d)`` (changed by
+    plasticity); ``manipulator_position, manipulator_velocity (d,)``; ``time`` [s].
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    rotations: np.ndarray
+    rest_offsets: np.ndarray
+    manipulator_position: np.ndarray
+    manipulator_velocity: np.ndarray
+    time: float
+
+    def copy(self) -> WorldState:
+        return copy.deepcopy(self)
+
+
+@dataclass
+class StepResult:
+    """What one control step did.
+
+    ``substeps``: sub-steps run; ``dt``: their length [s]; ``time``: world time after
+    the step; ``contact_force (d,)``: force on the manipulator averaged over the
+    control step; ``contacts``: largest number of surface edges (triangles) in contact
+    in a sub-step; ``energy``: elastic energy after the step; ``kinetic_energy``;
+    ``potential_energy``: gravitational, relative to the origin.
+    """
+
+    substeps: int
+    dt: float
+    time: float
+    contact_force: np.ndarray
+    contacts: int
+    energy: float
+    kinetic_energy: float
+    potential_energy: float
+    info: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------
+# Kernels
+# ----------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+             entry_force, elem_energy, vinc_offsets, vinc, damping, beta, plastic,
+             yield_strain, creep_dt, cap, max_iter, tol, gravity, has_gravity, table_drag,
+             table_friction, plane_normal, plane_offset, plane_friction, has_manip, center,
+             mvel, radius, mfriction, surface, force_step, force_sum, energy_limit):
+    """Run ``n_sub`` sub-steps of length ``dt`` (serial); see :class:`World` for the arrays.
+
+    Returns ``(done, energy, contacts)``: ``done < n_sub`` means the elastic energy
+    at the start of sub-step ``done`` was non-finite or above ``energy_limit`` (the
+    caller rolls back). ``force_sum (d,)`` accumulates the per-sub-step force on the
+    manipulator (``force_step`` is its workspace); ``center (d,)`` is moved.
+    """
+    energy = 0.0
+    contacts = 0
+    for s in range(n_sub):
+        energy = element_pass(x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                              entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                              creep_dt, cap, max_iter, tol)
+        if not energy <= energy_limit:  # NaN fails this comparison too
+            return s, energy, contacts
+        vertex_pass(x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity, has_gravity, dt,
+                    table_drag, table_friction, plane_normal, plane_offset, plane_friction)
+        if has_manip:
+            contacts = max(contacts, _manipulator(x, v, inv_mass, surface, center, mvel, radius,
+                                                  mfriction, dt, force_step, force_sum))
+    return n_sub, energy, contacts
+
+
+@njit(cache=True, parallel=True)
+def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share,
+                      rest_det, rot, entry_force, elem_energy, vinc_offsets, vinc, damping,
+                      beta, plastic, yield_strain, creep_dt, cap, max_iter, tol, gravity,
+                      has_gravity, table_drag, table_friction, plane_normal, plane_offset,
+                      plane_friction, has_manip, center, mvel, radius, mfriction, surface,
+                      force_step, force_sum, energy_limit):
+    """:func:`_advance` with the element and vertex loops in ``prange``.
+
+    The loops are written here rather than by calling ``element_pass_parallel``: a
+    cached function that calls another module's ``parallel=True`` function segfaults
+    when loaded from the cache (numba issue #8578). Race-free as in the elastic
+    module: elements write only their own entries, vertices only their own rows; the
+    energy is summed serially, so results equal the serial path's.
+    """
+    n_el = offsets.shape[0] - 1
+    n_v = x.shape[0]
+    energy = 0.0
+    contacts = 0
+    for s in range(n_sub):
+        for e in prange(n_el):
+            elem_energy[e] = element_forces(e, x, v, offsets, verts, q, q0, k, mass_share,
+                                            rest_det, rot, entry_force, damping, beta, plastic,
+                                            yield_strain, creep_dt, cap, max_iter, tol)
+        energy = 0.0
+        for e in range(n_el):
+            energy += elem_energy[e]
+        if not energy <= energy_limit:
+            return s, energy, contacts
+        for i in prange(n_v):
+            vertex_update(i, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                          has_gravity, dt, table_drag, table_friction, plane_normal,
+                          plane_offset, plane_friction)
+        if has_manip:
+            contacts = max(contacts, _manipulator(x, v, inv_mass, surface, center, mvel, radius,
+                                                  mfriction, dt, force_step, force_sum))
+    return n_sub, energy, contacts
+
+
+@njit(cache=True)
+def _manipulator(x, v, inv_mass, surface, center, mvel, radius, mfriction, dt, force_step,
+                 force_sum):
+    """Move the manipulator by ``mvel · dt`` and resolve its contact (serial: the
+    Gauss–Seidel sweep over the surface is sequential); accumulate its force."""
+    d = x.shape[1]
+    for a in range(d):
+        center[a] += dt * mvel[a]
+    if d == 2:
+        c = circle_contact(x, v, inv_mass, surface, center, mvel, radius, mfriction, dt,
+                           force_step)
+    else:
+        c = sphere_contact(x, v, inv_mass, surface, center, mvel, radius, mfriction, dt,
+                           force_step)
+    for a in range(d):
+        force_sum[a] += force_step[a]
+    return c
+
+
+def _tie_cache_to_callees(dispatcher, *modules) -> None:
+    """Fold the source stamps of ``modules`` into ``dispatcher``'s cache key.
+
+    numba keys a cached function on its own file only, so after an edit of
+    ``elastic.py`` or ``contact.py`` a cached :func:`_advance` would still run (or
+    crash on) the old code of the kernels it calls. With their stamps in the key, the
+    stale entry is simply not found and :func:`_advance` recompiles. Uses numba's
+    cache internals; if they change, caching falls back to numba's own behaviour.
+    """
+    try:
+        cache_file = dispatcher._cache._cache_file
+        stamps = [cache_file._source_stamp]
+        for module in modules:
+            st = os.stat(module.__file__)
+            stamps.append((os.path.basename(module.__file__), st.st_mtime, st.st_size))
+        cache_file._source_stamp = tuple(stamps)
+    except (AttributeError, OSError, TypeError):
+        pass
+
+
+_tie_cache_to_callees(_advance, _elastic_module, _contact_module)
+_tie_cache_to_callees(_advance_parallel, _elastic_module, _contact_module)
+_tie_cache_to_callees(_manipulator, _contact_module)
+
+
+# ----------------------------------------------------------------------------------
+# World
+# ----------------------------------------------------------------------------------
+
+
+class World:
+    """An elastic body on a gradational mesh with its surroundings.
+
+    Args:
+        mesh: the body (:func:`gradelastic_env.mesh.build_mesh`); its masses and
+            element stiffnesses are used as they are.
+        gravity: acceleration vector of length ``dim``, or ``None`` (no gravity).
+        floor: height of a floor ``x[dim-1] >= floor`` or ``None``; ``floor_friction``
+            its Coulomb μ.
+        walls: further half-planes (:class:`HalfPlane`).
+        table_friction: Coulomb deceleration of a table under a top-down scene,
+            ``μ g`` [length/s²]; ``table_drag``: linear drag rate [1/s]. Both act on
+            each vertex (they do damp rigid motion: that is what a table does).
+        damping: rate [1/s] at which non-rigid vertex motion is damped per element.
+        beta: Poisson/volume blending ``[0, 1]`` of the element's linear fit.
+        plasticity: :class:`Plasticity` or ``None`` (elastic).
+        control_dt: default length [s] of :meth:`step`.
+        safety_factor: ``(0, 1]``, fraction of the stability limit used.
+        rotation_iterations: 3D rotation-extraction iterations per sub-step (warm
+            started; stops earlier once converged).
+        manipulator: :class:`Manipulator` or ``None``.
+        parallel: use the ``prange`` kernels (``NUMBA_NUM_THREADS`` sets the threads).
+        energy_blowup: divergence when the elastic energy exceeds this factor times
+            the energy scale of the step (see :meth:`energy_limit`).
+    """
+
+    def __init__(
+        self,
+        mesh: Mesh,
+        *,
+        gravity: Sequence[float] | None = None,
+        floor: float | None = None,
+        floor_friction: float = 0.5,
+        walls: Sequence[HalfPlane] = (),
+        table_friction: float = 0.0,
+        table_drag: float = 0.0,
+        damping: float = 0.0,
+        beta: float = 0.0,
+        plasticity: Plasticity | None = None,
+        control_dt: float = 1.0 / 30.0,
+        safety_factor: float = 0.5,
+        rotation_iterations: int = 4,
+        manipulator: Manipulator | None = None,
+        parallel: bool = False,
+        energy_blowup: float = 1e3,
+    ):
+        if not isinstance(mesh, Mesh):
+            raise ValueError(f"mesh must be a gradelastic_env.mesh.Mesh, got {type(mesh)!r}")
+        if mesh.n_elements == 0:
+            raise ValueError("mesh must have at least one element")
+        self.mesh = mesh
+        d = self.dim = mesh.dim
+
+        self.gravity = None if gravity is None else _vector("gravity", gravity, d)
+        named: list[tuple[str, HalfPlane]] = []
+        if floor is not None:
+            up = np.zeros(d)
+            up[-1] = 1.0
+            _positive("floor_friction", floor_friction, allow_zero=True)
+            named.append(("floor", HalfPlane(up, _finite("floor", floor), floor_friction)))
+        for i, w in enumerate(walls):
+            if not isinstance(w, HalfPlane):
+                raise ValueError(f"walls[{i}] must be a HalfPlane, got {w!r}")
+            named.append((f"walls[{i}]", w))
+        planes = [p for _, p in named]
+        normals = np.zeros((len(planes), d))
+        offs = np.zeros(len(planes))
+        mus = np.zeros(len(planes))
+        for i, (name, p) in enumerate(named):
+            n = _vector(f"{name}.normal", p.normal, d)
+            norm = float(np.linalg.norm(n))
+            if norm == 0.0:
+                raise ValueError(f"{name}.normal must be a non-zero vector")
+            normals[i] = n / norm
+            offs[i] = _finite(f"{name}.offset", p.offset) / norm
+            mus[i] = _positive(f"{name}.friction", p.friction, allow_zero=True)
+        self.planes = tuple(planes)
+        self._plane_normal, self._plane_offset, self._plane_friction = normals, offs, mus
+
+        self.table_friction = _positive("table_friction", table_friction, allow_zero=True)
+        self.table_drag = _positive("table_drag", table_drag, allow_zero=True)
+        self.damping = _positive("damping", damping, allow_zero=True)
+        beta = _positive("beta", beta, allow_zero=True)
+        if beta > 1.0:
+            raise ValueError(f"beta must be in [0, 1], got {beta!r}")
+        self.beta = beta
+        if plasticity is not None and not isinstance(plasticity, Plasticity):
+            raise ValueError(f"plasticity must be a Plasticity or None, got {plasticity!r}")
+        if plasticity is not None:
+            _positive("plasticity.yield_strain", plasticity.yield_strain, allow_zero=True)
+            _positive("plasticity.creep", plasticity.creep)
+            _positive("plasticity.cap", plasticity.cap)
+        self.plasticity = plasticity
+        self.control_dt = _positive("control_dt", control_dt)
+        sf = _positive("safety_factor", safety_factor)
+        if sf > 1.0:
+            raise ValueError(f"safety_factor must be in (0, 1], got {safety_factor!r}")
+        self.safety_factor = sf
+        if (isinstance(rotation_iterations, bool)
+                or not isinstance(rotation_iterations, (int, np.integer))
+                or rotation_iterations < 1):
+            raise ValueError(
+                f"rotation_iterations must be an integer >= 1, got {rotation_iterations!r}"
+            )
+        self.rotation_iterations = int(rotation_iterations)
+        if not isinstance(parallel, bool):
+            raise ValueError(f"parallel must be True or False, got {parallel!r}")
+        self.parallel = parallel
+        self.energy_blowup = _positive("energy_blowup", energy_blowup)
+
+        if manipulator is not None and not isinstance(manipulator, Manipulator):
+            raise ValueError(f"manipulator must be a Manipulator or None, got {manipulator!r}")
+        self.manipulator = manipulator
+        self._center = np.zeros(d)
+        self._mvel = np.zeros(d)
+        if manipulator is not None:
+            _positive("manipulator.radius", manipulator.radius)
+            _positive("manipulator.max_speed", manipulator.max_speed, allow_zero=True)
+            _positive("manipulator.friction", manipulator.friction, allow_zero=True)
+            f = _positive("manipulator.step_fraction", manipulator.step_fraction)
+            if f > 1.0:
+                raise ValueError(f"manipulator.step_fraction must be in (0, 1], got {f!r}")
+            self._center = _vector("manipulator.position", manipulator.position, d)
+            self._surface = (np.ascontiguousarray(mesh.surface_edges, dtype=np.int64) if d == 2
+                             else surface_triangles(mesh.surface_faces))
+        else:
+            self._surface = np.zeros((0, d), dtype=np.int64)
+
+        # --- constant per-mesh arrays --------------------------------------------
+        self._offsets = np.ascontiguousarray(mesh.element_offsets, dtype=np.int64)
+        self._verts = np.ascontiguousarray(mesh.element_vertices, dtype=np.int64)
+        self._vinc_offsets = np.ascontiguousarray(mesh.vertex_incidence_offsets, dtype=np.int64)
+        self._vinc = np.ascontiguousarray(mesh.vertex_incidence, dtype=np.int64)
+        self._k = np.ascontiguousarray(mesh.element_stiffness, dtype=np.float64)
+        mass = np.asarray(mesh.vertex_mass, dtype=np.float64)
+        self._mass = mass.copy()
+        self._inv_mass = np.where(mass > 0, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
+        counts = np.diff(self._offsets)
+        self._mass_share = mesh.density * np.asarray(mesh.element_volume) / counts
+        self._q0 = np.array(mesh.element_rest_offsets, dtype=np.float64)
+        self._rest_det = rest_determinants(self._offsets, self._q0)
+        self._gravity_arr = np.zeros(d) if self.gravity is None else self.gravity.copy()
+        self._collapse_energy = float(
+            0.5 * np.sum(self._k[mesh.entry_element] * np.sum(self._q0**2, axis=1))
+        )
+        extent = np.ptp(np.asarray(mesh.rest_positions), axis=0)
+        self._extent = float(np.linalg.norm(extent)) + mesh.voxel_size
+
+        # --- state and workspaces (allocated once) --------------------------------
+        E = mesh.n_elements
+        nnz = len(self._verts)
+        self._rot_width = 1 if d == 2 else 4
+        self._x = np.empty((mesh.n_vertices, d))
+        self._v = np.empty((mesh.n_vertices, d))
+        self._rot = np.empty((E, self._rot_width))
+        self._q = np.empty((nnz, d))
+        self._entry_force = np.zeros((nnz, d))
+        self._elem_energy = np.zeros(E)
+        self._rot_scratch = np.empty((E, self._rot_width))
+        self._force_step = np.zeros(d)
+        self._force_sum = np.zeros(d)
+        self._backup: WorldState | None = None
+        self.time = 0.0
+        self.reset()
+
+        self._omega = self._max_frequency()
+        self.dt_max = self._dt_max()
+
+    # --- construction helpers ------------------------------------------------------
+
+    def _max_frequency(self) -> float:
+        """``ω = sqrt(max_i Σ_{e∋i} k_e / m_i)`` over free vertices (Rayleigh bound:
+        the element stiffness ``k_e P_e`` has eigenvalues at most ``k_e``)."""
+        ksum = np.bincount(self._verts, weights=self._k[self.mesh.entry_element],
+                           minlength=self.mesh.n_vertices)
+        free = self._inv_mass > 0
+        if not free.any():
+            return 0.0
+        return float(np.sqrt(np.max(ksum[free] * self._inv_mass[free])))
+
+    def _dt_max(self) -> float:
+        w = self._omega
+        gamma = self.damping + self.table_drag
+        if w > 0.0:
+            dt = (-gamma + math.sqrt(gamma * gamma + 4.0 * w * w)) / (w * w)
+        elif gamma > 0.0:
+            dt = 2.0 / gamma
+        else:
+            dt = math.inf
+        dt *= self.safety_factor
+        m = self.manipulator
+        if m is not None and m.max_speed > 0.0:
+            dt = min(dt, manipulator_substep_bound(m.max_speed, m.radius, self.mesh.voxel_size,
+                                                   m.step_fraction))
+        return dt
+
+    # --- state ---------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Back to the rest shape at rest, identity rotations, original rest offsets,
+        time 0; the manipulator to its initial position, still."""
+        np.copyto(self._x, self.mesh.rest_positions)
+        self._v.fill(0.0)
+        self._rot.fill(0.0)
+        if self._rot_width == 4:
+            self._rot[:, 0] = 1.0
+        np.copyto(self._q, self._q0)
+        if self.manipulator is not None:
+            self._center[:] = np.asarray(self.manipulator.position, dtype=np.float64)
+        self._mvel.fill(0.0)
+        self.time = 0.0
+
+    def get_state(self) -> WorldState:
+        """A copy of everything that evolves (see :class:`WorldState`)."""
+        return WorldState(
+            positions=self._x.copy(),
+            velocities=self._v.copy(),
+            rotations=self._rot.copy(),
+            rest_offsets=self._q.copy(),
+            manipulator_position=self._center.copy(),
+            manipulator_velocity=self._mvel.copy(),
+            time=float(self.time),
+        )
+
+    def set_state(self, state: WorldState) -> None:
+        """Restore a state from :meth:`get_state` (copied in; shapes are checked)."""
+        if not isinstance(state, WorldState):
+            raise ValueError(f"state must be a WorldState, got {type(state)!r}")
+        for name, dst in (
+            ("positions", self._x),
+            ("velocities", self._v),
+            ("rotations", self._rot),
+            ("rest_offsets", self._q),
+            ("manipulator_position", self._center),
+            ("manipulator_velocity", self._mvel),
+        ):
+            src = np.asarray(getattr(state, name))
+            if src.shape != dst.shape:
+                raise ValueError(f"state.{name} must have shape {dst.shape}, got {src.shape}")
+            np.copyto(dst, src)
+        self.time = float(state.time)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Vertex positions ``(V, d)`` (a read-only view of the live state)."""
+        view = self._x.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def velocities(self) -> np.ndarray:
+        view = self._v.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def rotations(self) -> np.ndarray:
+        view = self._rot.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def rest_offsets(self) -> np.ndarray:
+        view = self._q.view()
+        view.flags.writeable = False
+        return view
+
+    def set_positions(self, positions, velocities=None) -> None:
+        """Place the vertices (e.g. a deformed or inverted start); velocities default
+        to zero. Rotations keep their warm start."""
+        x = np.asarray(positions, dtype=np.float64)
+        if x.shape != self._x.shape or not np.all(np.isfinite(x)):
+            raise ValueError(f"positions must be finite with shape {self._x.shape}")
+        np.copyto(self._x, x)
+        if velocities is None:
+            self._v.fill(0.0)
+        else:
+            vel = np.asarray(velocities, dtype=np.float64)
+            if vel.shape != self._v.shape or not np.all(np.isfinite(vel)):
+                raise ValueError(f"velocities must be finite with shape {self._v.shape}")
+            np.copyto(self._v, vel)
+
+    @property
+    def manipulator_position(self) -> np.ndarray:
+        return self._center.copy()
+
+    @manipulator_position.setter
+    def manipulator_position(self, value) -> None:
+        if self.manipulator is None:
+            raise ValueError("manipulator_position needs a manipulator (manipulator=None)")
+        self._center[:] = _vector("manipulator_position", value, self.dim)
+
+    @property
+    def manipulator_velocity(self) -> np.ndarray:
+        return self._mvel.copy()
+
+    @manipulator_velocity.setter
+    def manipulator_velocity(self, value) -> None:
+        """Set the manipulator's velocity; a speed above ``max_speed`` is scaled down
+        to it (the sub-step was derived from that speed)."""
+        if self.manipulator is None:
+            raise ValueError("manipulator_velocity needs a manipulator (manipulator=None)")
+        vel = _vector("manipulator_velocity", value, self.dim)
+        speed = float(np.linalg.norm(vel))
+        vmax = self.manipulator.max_speed
+        if speed > vmax:
+            vel *= vmax / speed if speed > 0 else 0.0
+        self._mvel[:] = vel
+
+    # --- energies --------------------------------------------------------------------
+
+    def elastic_energy(self) -> float:
+        """``Σ_e k_e/2 Σ_i |x_i - g_i|²`` now (does not change the state)."""
+        return float(element_energy(self._x, self._offsets, self._verts, self._q, self._k,
+                                    self._rot, self._rot_scratch, 50, 1e-13))
+
+    def kinetic_energy(self) -> float:
+        return float(0.5 * np.sum(self._mass[:, None] * self._v**2))
+
+    def potential_energy(self) -> float:
+        """Gravitational ``-Σ m_i g·x_i`` (0 without gravity)."""
+        if self.gravity is None:
+            return 0.0
+        return float(-np.sum(self._mass * (self._x @ self.gravity)))
+
+    def substeps_for(self, control_dt: float | None = None) -> tuple[int, float]:
+        """``(substeps, dt)`` that :meth:`step` uses for ``control_dt``."""
+        T = self.control_dt if control_dt is None else _positive("control_dt", control_dt)
+        n = max(1, math.ceil(T / self.dt_max - 1e-9)) if math.isfinite(self.dt_max) else 1
+        return n, T / n
+
+    def energy_limit(self, control_dt: float, e_elastic: float, e_kinetic: float) -> float:
+        """Bound on the elastic energy during a control step.
+
+        ``energy_blowup ×`` (elastic + kinetic energy at the start + the energy of
+        collapsing every element to its centre + what gravity and the manipulator can
+        add: ``M (½ v_max² + |g| (L + v T + |g| T²/2))``). A stable step stays orders
+        of magnitude below it; an unstable one grows exponentially past it.
+        """
+        M = float(self._mass.sum())
+        vmax = float(np.sqrt(np.max(np.sum(self._v**2, axis=1)))) if len(self._v) else 0.0
+        if self.manipulator is not None:
+            vmax = max(vmax, self.manipulator.max_speed)
+        g = 0.0 if self.gravity is None else float(np.linalg.norm(self.gravity))
+        T = control_dt
+        scale = (e_elastic + e_kinetic + self._collapse_energy
+                 + M * (0.5 * vmax**2 + g * (self._extent + vmax * T + 0.5 * g * T * T)))
+        return self.energy_blowup * scale
+
+    # --- stepping ------------------------------------------------------------------
+
+    def step(self, control_dt: float | None = None) -> StepResult:
+        """Advance by ``control_dt`` seconds (default ``self.control_dt``).
+
+        Raises :class:`SimulationDiverged` (state rolled back) on a non-finite value
+        or an energy blow-up.
+        """
+        n_sub, dt = self.substeps_for(control_dt)
+        T = n_sub * dt
+        if self._backup is None:
+            self._backup = self.get_state()
+        else:  # reuse the backup's arrays: no allocation per step
+            b = self._backup
+            np.copyto(b.positions, self._x)
+            np.copyto(b.velocities, self._v)
+            np.copyto(b.rotations, self._rot)
+            np.copyto(b.rest_offsets, self._q)
+            np.copyto(b.manipulator_position, self._center)
+            np.copyto(b.manipulator_velocity, self._mvel)
+            b.time = self.time
+        e0 = self.elastic_energy()
+        k0 = self.kinetic_energy()
+        limit = self.energy_limit(T, e0, k0) if math.isfinite(e0 + k0) else -1.0
+        plastic = self.plasticity is not None
+        p = self.plasticity or Plasticity()
+        self._force_sum.fill(0.0)
+        kernel = _advance_parallel if self.parallel else _advance
+        done, energy, contacts = kernel(
+            n_sub, dt, self._x, self._v, self._inv_mass, self._offsets,
+            self._verts, self._q, self._q0, self._k, self._mass_share, self._rest_det,
+            self._rot, self._entry_force, self._elem_energy, self._vinc_offsets, self._vinc,
+            self.damping, self.beta, plastic, float(p.yield_strain), float(p.creep) * dt,
+            float(p.cap), self.rotation_iterations, 1e-10, self._gravity_arr,
+            self.gravity is not None, self.table_drag, self.table_friction,
+            self._plane_normal, self._plane_offset, self._plane_friction,
+            self.manipulator is not None, self._center, self._mvel,
+            0.0 if self.manipulator is None else float(self.manipulator.radius),
+            0.0 if self.manipulator is None else float(self.manipulator.friction),
+            self._surface, self._force_step, self._force_sum, limit,
+        )
+        reason = ""
+        if limit < 0.0:
+            reason = "non-finite energy at the start of the step"
+        elif done < n_sub:
+            reason = ("non-finite elastic energy" if not math.isfinite(energy)
+                      else f"elastic energy {energy:.3g} above the bound {limit:.3g}")
+        elif not (np.all(np.isfinite(self._x)) and np.all(np.isfinite(self._v))):
+            reason = "non-finite positions or velocities"
+        if reason:
+            self.set_state(self._backup)
+            raise SimulationDiverged(
+                f"simulation diverged at sub-step {done} of {n_sub} (dt={dt:.3g} s): {reason};"
+                " the state before this control step was restored",
+                substep=int(done), reason=reason,
+            )
+        energy = self.elastic_energy()
+        if not energy <= limit:
+            self.set_state(self._backup)
+            reason = f"elastic energy {energy:.3g} above the bound {limit:.3g}"
+            raise SimulationDiverged(
+                f"simulation diverged at the end of the control step: {reason}; the state"
+                " before this control step was restored", substep=n_sub, reason=reason)
+        self.time += T
+        return StepResult(
+            substeps=n_sub,
+            dt=dt,
+            time=self.time,
+            contact_force=self._force_sum / n_sub,
+            contacts=int(contacts),
+            energy=energy,
+            kinetic_energy=self.kinetic_energy(),
+            potential_energy=self.potential_energy(),
+        )
+
+    def __repr__(self) -> str:
+        return (f"World(dim={self.dim}, elements={self.mesh.n_elements}, "
+                f"vertices={self.mesh.n_vertices}, dt_max={self.dt_max:.3g}, "
+                f"planes={len(self.planes)}, manipulator={self.manipulator is not None})")
+
+
+def _finite(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return value

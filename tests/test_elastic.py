@@ -1,0 +1,393 @@
+"""Elastic-element kernels against a plain NumPy reference and physics invariants."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gradelastic_env import elastic as el
+from gradelastic_env.mesh import build_mesh
+from gradelastic_env.voxels import make_shape
+
+# ----------------------------------------------------------------------------------
+# NumPy reference (independent of the kernels: SVD with the sign fix for R)
+# ----------------------------------------------------------------------------------
+
+
+def ref_rotation(A: np.ndarray) -> np.ndarray:
+    """Proper rotation maximising tr(Rᵀ A): SVD with the reflection sign fix."""
+    U, _, Vt = np.linalg.svd(A)
+    D = np.eye(len(A))
+    D[-1, -1] = np.sign(np.linalg.det(U @ Vt))
+    return U @ D @ Vt
+
+
+def ref_element_forces(mesh, x, v, q, damping=0.0, beta=0.0):
+    """Per-entry forces (nnz, d) and total energy, element by element in NumPy."""
+    d = mesh.dim
+    off = mesh.element_offsets
+    k = mesh.element_stiffness
+    share = mesh.density * mesh.element_volume / np.diff(off)
+    force = np.zeros((len(mesh.element_vertices), d))
+    energy = 0.0
+    for e in range(mesh.n_elements):
+        sl = slice(off[e], off[e + 1])
+        ids = mesh.element_vertices[sl]
+        qe = q[sl]
+        xe = x[ids]
+        p = xe - xe.mean(axis=0)
+        A = p.T @ qe
+        R = ref_rotation(A)
+        M = R
+        if beta > 0:
+            lin = A @ np.linalg.inv(qe.T @ qe)
+            det = np.linalg.det(lin)
+            if det > 0:
+                M = beta * lin / det ** (1.0 / d) + (1 - beta) * R
+        diff = qe @ M.T - p
+        force[sl] = k[e] * diff
+        energy += 0.5 * k[e] * np.sum(diff**2)
+        if damping > 0:
+            ve = v[ids]
+            vcm = ve.mean(axis=0)
+            u = ve - vcm
+            if d == 2:
+                om = np.sum(p[:, 0] * u[:, 1] - p[:, 1] * u[:, 0]) / np.sum(p**2)
+                rigid = vcm + om * np.stack([-p[:, 1], p[:, 0]], axis=1)
+            else:
+                L = np.cross(p, u).sum(axis=0)
+                inertia = np.sum(p**2) * np.eye(3) - p.T @ p
+                om = np.linalg.solve(inertia, L)
+                rigid = vcm + np.cross(om, p)
+            force[sl] -= damping * share[e] * (ve - rigid)
+    return force, energy
+
+
+def gather(mesh, entry_force):
+    f = np.zeros((mesh.n_vertices, mesh.dim))
+    np.add.at(f, mesh.element_vertices, entry_force)
+    return f
+
+
+# ----------------------------------------------------------------------------------
+# Helpers
+# ----------------------------------------------------------------------------------
+
+
+class Kern:
+    """The kernels' arrays for one mesh (what World allocates)."""
+
+    def __init__(self, mesh):
+        self.mesh = mesh
+        d = mesh.dim
+        self.q = np.array(mesh.element_rest_offsets)
+        self.q0 = self.q.copy()
+        E = mesh.n_elements
+        self.rot = np.zeros((E, 1)) if d == 2 else np.tile([1.0, 0.0, 0.0, 0.0], (E, 1))
+        self.ef = np.zeros((len(mesh.element_vertices), d))
+        self.ee = np.zeros(E)
+        self.share = mesh.density * mesh.element_volume / np.diff(mesh.element_offsets)
+        self.rest_det = el.rest_determinants(mesh.element_offsets, self.q0)
+        self.inv_mass = 1.0 / np.asarray(mesh.vertex_mass)
+
+    def forces(self, x, v=None, damping=0.0, beta=0.0, plastic=False, yield_strain=0.0,
+               creep_dt=0.0, cap=1.0, max_iter=100, tol=1e-14, parallel=False):
+        v = np.zeros_like(x) if v is None else v
+        m = self.mesh
+        fn = el.element_pass_parallel if parallel else el.element_pass
+        energy = fn(x, v, m.element_offsets, m.element_vertices, self.q, self.q0,
+                    m.element_stiffness, self.share, self.rest_det, self.rot, self.ef, self.ee,
+                    damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol)
+        return self.ef.copy(), energy
+
+    def step(self, x, v, dt, damping=0.0, parallel=False, **kw):
+        self.forces(x, v, damping=damping, parallel=parallel, **kw)
+        m = self.mesh
+        fn = el.vertex_pass_parallel if parallel else el.vertex_pass
+        d = m.dim
+        fn(x, v, self.inv_mass, m.vertex_incidence_offsets, m.vertex_incidence, self.ef,
+           np.zeros(d), False, dt, 0.0, 0.0, np.zeros((0, d)), np.zeros(0), np.zeros(0))
+
+
+def random_rotation(d, rng):
+    A = rng.normal(size=(d, d))
+    Q, _ = np.linalg.qr(A)
+    if np.linalg.det(Q) < 0:
+        Q[:, 0] *= -1
+    return Q
+
+
+MESHES = {
+    # gradational meshes: level-1/2 elements carry hanging vertices
+    2: lambda: build_mesh(make_shape("ball", 2, 16), grade=0),
+    3: lambda: build_mesh(make_shape("ball", 3, 8), grade=0),
+}
+
+
+@pytest.fixture(scope="module", params=[2, 3], ids=["2d", "3d"])
+def mesh(request):
+    m = MESHES[request.param]()
+    assert m.element_level.max() >= 1  # mixed sizes, hanging vertices
+    return m
+
+
+def deformed(mesh, rng, amount=0.3):
+    x = np.array(mesh.rest_positions)
+    return x + amount * rng.normal(size=x.shape)
+
+
+# ----------------------------------------------------------------------------------
+# Tests
+# ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("damping,beta", [(0.0, 0.0), (2.0, 0.0), (0.0, 0.6), (1.5, 0.3)])
+def test_kernel_matches_numpy_reference(mesh, damping, beta):
+    rng = np.random.default_rng(1)
+    kern = Kern(mesh)
+    x = deformed(mesh, rng) @ random_rotation(mesh.dim, rng).T
+    v = rng.normal(size=x.shape)
+    ef, energy = kern.forces(x, v, damping=damping, beta=beta)
+    ref, ref_energy = ref_element_forces(mesh, x, v, kern.q, damping=damping, beta=beta)
+    np.testing.assert_allclose(ef, ref, atol=1e-9 * np.abs(ref).max())
+    assert energy == pytest.approx(ref_energy, rel=1e-10)
+
+
+def test_zero_force_at_rest_and_under_rigid_motion(mesh):
+    rng = np.random.default_rng(2)
+    kern = Kern(mesh)
+    x0 = np.array(mesh.rest_positions)
+    ef, energy = kern.forces(x0)
+    assert np.abs(ef).max() < 1e-12 and energy < 1e-20
+    for _ in range(5):
+        R = random_rotation(mesh.dim, rng)
+        x = x0 @ R.T + rng.normal(size=mesh.dim) * 10
+        ef, energy = kern.forces(x)
+        scale = mesh.element_stiffness.max() * mesh.voxel_size
+        assert np.abs(ef).max() < 1e-9 * scale
+        assert energy < 1e-16 * scale
+
+
+def test_net_force_and_torque_zero_per_element(mesh):
+    rng = np.random.default_rng(3)
+    kern = Kern(mesh)
+    x = deformed(mesh, rng, 0.4)
+    v = rng.normal(size=x.shape)
+    for damping, beta in ((0.0, 0.0), (3.0, 0.5)):
+        ef, _ = kern.forces(x, v, damping=damping, beta=beta)
+        off = mesh.element_offsets
+        for e in range(mesh.n_elements):
+            sl = slice(off[e], off[e + 1])
+            f = ef[sl]
+            p = x[mesh.element_vertices[sl]]
+            p = p - p.mean(axis=0)
+            scale = np.abs(f).max() * np.abs(p).max() + 1e-30
+            assert np.abs(f.sum(axis=0)).max() < 1e-12 * scale / np.abs(p).max()
+            torque = np.cross(p, f) if mesh.dim == 3 else p[:, 0] * f[:, 1] - p[:, 1] * f[:, 0]
+            assert np.abs(torque.sum(axis=0)).max() < 1e-10 * scale
+
+
+def test_force_is_minus_energy_gradient(mesh):
+    rng = np.random.default_rng(4)
+    kern = Kern(mesh)
+    x = deformed(mesh, rng, 0.2)
+    ef, _ = kern.forces(x)
+    f = gather(mesh, ef)
+    h = 1e-6
+    for i in rng.choice(mesh.n_vertices, 5, replace=False):
+        for a in range(mesh.dim):
+            xp = x.copy()
+            xm = x.copy()
+            xp[i, a] += h
+            xm[i, a] -= h
+            grad = (kern.forces(xp)[1] - kern.forces(xm)[1]) / (2 * h)
+            assert -grad == pytest.approx(f[i, a], abs=1e-5 * np.abs(f).max())
+
+
+def test_2d_closed_form_matches_svd_reference_and_is_proper():
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        A = rng.normal(size=(2, 2))
+        theta = el.rotation_2d(A[0, 0], A[0, 1], A[1, 0], A[1, 1], 0.0, 1.0)
+        R = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+        np.testing.assert_allclose(R, ref_rotation(A), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+    # a perfectly mirrored square: both atan2 arguments vanish, the angle is kept
+    assert el.rotation_2d(-1.0, 0.0, 0.0, 1.0, 0.3, 2.0) == 0.3
+
+
+def test_3d_iteration_matches_svd_reference_and_is_proper():
+    rng = np.random.default_rng(6)
+    for trial in range(300):
+        A = rng.normal(size=(3, 3))
+        if trial % 3 == 0:  # near-rotations, far from the start, and inverted ones
+            A = random_rotation(3, rng) @ np.diag(rng.uniform(0.5, 1.5, 3))
+        if trial % 2:
+            A[:, 0] *= -1  # det < 0: an inverted element
+        q0 = rng.normal(size=4)
+        q0 /= np.linalg.norm(q0)
+        # Linear convergence: inverted A with close smaller singular values needs
+        # thousands of iterations from a random start (in a simulation the warm
+        # start spreads them over the sub-steps).
+        q = el.extract_rotation_3d(*A.ravel(), *q0, 20000, 1e-15)
+        R = np.array(el.quat_to_matrix(*q)).reshape(3, 3)
+        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        ref = ref_rotation(A)
+        # Both must reach the same optimum of tr(Rᵀ A) (R itself is unique unless
+        # the two smallest singular values tie, which random matrices avoid).
+        assert np.trace(R.T @ A) == pytest.approx(np.trace(ref.T @ A), rel=1e-9, abs=1e-9)
+        np.testing.assert_allclose(R, ref, atol=1e-6)
+
+
+def test_3d_warm_start_converges_geometrically():
+    rng = np.random.default_rng(7)
+    R0 = random_rotation(3, rng)
+    A = R0 @ np.diag([1.1, 0.9, 1.0])
+    q = el.extract_rotation_3d(*A.ravel(), 1.0, 0.0, 0.0, 0.0, 500, 1e-15)
+    # the element turns a little further (one sub-step's worth), warm start from q
+    w = 0.01 * rng.normal(size=3)
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    U, _, Vt = np.linalg.svd(np.eye(3) + K + 0.5 * K @ K)
+    A2 = (U @ Vt) @ A
+    ref = ref_rotation(A2)
+    errors = []
+    for iters in (0, 4, 40):
+        q2 = el.extract_rotation_3d(*A2.ravel(), *q, iters, 0.0)
+        errors.append(np.abs(np.array(el.quat_to_matrix(*q2)).reshape(3, 3) - ref).max())
+    assert errors[1] < errors[0] / 20  # linear rate ~ σ_max / tr S ≈ 1/3 per iteration
+    assert errors[2] < 1e-12
+
+
+def test_serial_and_parallel_paths_agree(mesh):
+    rng = np.random.default_rng(8)
+    ks, kp = Kern(mesh), Kern(mesh)
+    x0 = deformed(mesh, rng, 0.3)
+    v0 = rng.normal(size=x0.shape)
+    xs, vs, xp, vp = x0.copy(), v0.copy(), x0.copy(), v0.copy()
+    dt = 0.2 / np.sqrt(mesh.element_stiffness.max() / mesh.vertex_mass.min())
+    for _ in range(50):
+        ks.step(xs, vs, dt, damping=0.5, max_iter=3, tol=1e-10)
+        kp.step(xp, vp, dt, damping=0.5, max_iter=3, tol=1e-10, parallel=True)
+    scale = np.abs(xs).max()
+    np.testing.assert_allclose(xp, xs, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(vp, vs, rtol=0, atol=1e-9 * np.abs(vs).max())
+    np.testing.assert_allclose(kp.rot, ks.rot, atol=1e-12)
+
+
+def test_damping_spares_rigid_motion(mesh):
+    rng = np.random.default_rng(9)
+    kern = Kern(mesh)
+    x = np.array(mesh.rest_positions) + 1.0
+    c = x.mean(axis=0)
+    p = x - c
+    vcm = rng.normal(size=mesh.dim)
+    if mesh.dim == 2:
+        v = vcm + 0.7 * np.stack([-p[:, 1], p[:, 0]], axis=1)
+    else:
+        v = vcm + np.cross(rng.normal(size=3), p)
+    ef, _ = kern.forces(x, v, damping=5.0)
+    assert np.abs(ef).max() < 1e-10 * np.abs(v).max()
+    # non-rigid motion is damped: the damping force does negative work
+    vn = rng.normal(size=x.shape)
+    ef, _ = kern.forces(x, vn, damping=5.0)
+    power = np.sum(gather(mesh, ef) * vn)
+    assert power < 0
+
+
+def test_inverted_element_recovers():
+    """A single square / cube mirrored inside-out returns to its non-inverted shape."""
+    for d in (2, 3):
+        mesh = build_mesh(np.ones((2,) * d, dtype=bool), max_level=1)  # one 2x2(x2) element
+        assert mesh.n_elements == 1
+        kern = Kern(mesh)
+        x = np.array(mesh.rest_positions)
+        x[:, 0] = 2.0 - x[:, 0]  # mirror: every offset reflected
+        x[:, 1] += 0.05 * np.arange(len(x)) / len(x)  # break the perfect symmetry a bit
+        v = np.zeros_like(x)
+        dt = 0.3 / np.sqrt(mesh.element_stiffness.max() / mesh.vertex_mass.min())
+        for _ in range(3000):
+            kern.step(x, v, dt, damping=2.0, max_iter=4, tol=1e-12)
+        _, energy = kern.forces(x)
+        assert energy < 1e-8
+        p = x[mesh.element_vertices] - x.mean(axis=0)
+        A = p.T @ kern.q
+        assert np.linalg.det(A) > 0  # oriented like the rest shape, not mirrored
+
+
+def test_squashed_element_recovers():
+    mesh = build_mesh(np.ones((2, 2), dtype=bool), max_level=1)
+    for beta in (0.0, 0.8):
+        kern = Kern(mesh)
+        x = np.array(mesh.rest_positions)
+        x[:, 1] = 1.0  # flat
+        v = np.zeros_like(x)
+        dt = 0.3 / np.sqrt(mesh.element_stiffness.max() / mesh.vertex_mass.min())
+        for _ in range(3000):
+            kern.step(x, v, dt, damping=2.0, beta=beta)
+        assert kern.forces(x)[1] < 1e-8
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_beta_allows_volume_preserving_strain_and_resists_volume_change(dim):
+    mesh = build_mesh(np.ones((2,) * dim, dtype=bool), max_level=1)
+    kern = Kern(mesh)
+    x0 = np.array(mesh.rest_positions)
+    stretch = np.ones(dim)
+    stretch[0], stretch[1] = 1.25, 1 / 1.25  # area/volume-preserving
+    f_rot = np.abs(kern.forces(x0 * stretch, beta=0.0)[0]).max()
+    f_lin = np.abs(kern.forces(x0 * stretch, beta=1.0)[0]).max()
+    assert f_lin < 1e-12 * f_rot  # β = 1 follows the volume-preserving linear fit
+    squash = np.ones(dim)
+    squash[1] = 0.7  # changes the area/volume: still resisted with β = 1
+    f_squash_rot = np.abs(kern.forces(x0 * squash, beta=0.0)[0]).max()
+    f_squash_lin = np.abs(kern.forces(x0 * squash, beta=1.0)[0]).max()
+    assert f_squash_lin > 0.3 * f_squash_rot
+
+
+def test_plasticity_creeps_caps_and_keeps_area(mesh):
+    rng = np.random.default_rng(10)
+    kern = Kern(mesh)
+    scale = np.ones(mesh.dim)
+    scale[0] = 1.3
+    x = (np.array(mesh.rest_positions) - 4) * scale / np.prod(scale) ** (1 / mesh.dim)
+    x += 0.01 * rng.normal(size=x.shape)
+    _, e_before = kern.forces(x)
+    # off: the rest shape never changes
+    kern.forces(x, plastic=False, yield_strain=0.0, creep_dt=1.0)
+    np.testing.assert_array_equal(kern.q, kern.q0)
+    for _ in range(200):
+        kern.forces(x, plastic=True, yield_strain=0.02, creep_dt=0.05, cap=0.15)
+    _, e_after = kern.forces(x)
+    assert e_after < 0.5 * e_before  # the rest shape moved toward the held shape
+    off = mesh.element_offsets
+    det_now = el.rest_determinants(off, kern.q)
+    np.testing.assert_allclose(det_now, kern.rest_det, rtol=1e-9)  # area/volume kept
+    for e in range(mesh.n_elements):
+        sl = slice(off[e], off[e + 1])
+        dev = np.sqrt(np.sum((kern.q[sl] - kern.q0[sl]) ** 2) / np.sum(kern.q0[sl] ** 2))
+        assert dev <= 0.15 * 1.05  # cap (then rescaled for the area)
+        assert np.abs(kern.q[sl].sum(axis=0)).max() < 1e-12  # still centred
+
+
+def test_vertex_pass_half_plane_and_table_friction():
+    x = np.array([[0.0, -0.1], [0.0, 1.0]])
+    v = np.array([[1.0, -2.0], [3.0, 0.0]])
+    inv_mass = np.ones(2)
+    vinc_off = np.array([0, 0, 0])
+    vinc = np.zeros(0, dtype=np.int64)
+    ef = np.zeros((0, 2))
+    normal = np.array([[0.0, 1.0]])
+    dt = 0.01
+    el.vertex_pass(x, v, inv_mass, vinc_off, vinc, ef, np.zeros(2), False, dt, 0.0, 0.0,
+                   normal, np.array([0.0]), np.array([0.25]))
+    assert x[0, 1] == 0.0  # projected onto the floor
+    assert v[0, 1] == 0.0  # approaching velocity removed
+    assert v[0, 0] == pytest.approx(1.0 - 0.25 * 2.0)  # Coulomb: μ |Δv_n|
+    assert v[1, 0] == 3.0 and x[1, 1] == 1.0  # above the floor: untouched
+    # table friction decelerates by μg·dt and never reverses the motion
+    v = np.array([[0.05, 0.0], [3.0, 4.0]])
+    el.vertex_pass(x, v, inv_mass, vinc_off, vinc, ef, np.zeros(2), False, dt, 0.0, 10.0,
+                   np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    assert v[0, 0] == 0.0
+    np.testing.assert_allclose(v[1], np.array([3.0, 4.0]) * (5.0 - 0.1) / 5.0)
