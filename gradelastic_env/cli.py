@@ -50,7 +50,72 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="levels of units allowed; 0 = one element per voxel (default: no cap)")
     mesh.add_argument("--json", action="store_true", help="print one JSON object")
     mesh.add_argument("--png", metavar="OUT", help="write a picture of a 2D mesh")
+    play = sub.add_parser("play", help="drive the circle of an environment with the mouse")
+    play.add_argument("env_id", nargs="?", default="GradElastic/Push-v0",
+                      help="a registered id (default GradElastic/Push-v0)")
+    play.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="a scene keyword, e.g. --set stiffness=20 (repeatable)")
+    play.add_argument("--seed", type=int, default=0)
+    play.add_argument("--steps", type=_non_negative_int, default=None,
+                      help="stop after this many steps (default: until the window closes)")
+    bench = sub.add_parser("bench", help="measure speed (perf: the simulator; env: the environments)")
+    bench.add_argument("what", choices=("perf", "env"))
+    bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
+    bench.add_argument("--quick", action="store_true", help="smaller sizes and shorter timings")
     return parser
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
+    result = bench.run_perf(args.quick, log) if args.what == "perf" else bench.run_env(args.quick, log)
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def parse_assignments(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings to keywords; values are read as YAML scalars (plain
+    data, never evaluated)."""
+    import yaml
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"expected KEY=VALUE, got {item!r}")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def _run_play(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    import numpy as np
+
+    import gradelastic_env
+
+    if args.env_id not in gradelastic_env.ENV_IDS:
+        raise ValueError(f"unknown env id {args.env_id!r}; allowed: {', '.join(gradelastic_env.ENV_IDS)}")
+    env = gym.make(args.env_id, render_mode="human", **parse_assignments(args.set))
+    base = env.unwrapped
+    env.reset(seed=args.seed)
+    viewer = base._viewer
+    steps = 0
+    print(f"{args.env_id}: {base.mesh.n_elements} elements, {base.mesh.n_vertices} vertices, "
+          f"{base.substeps} sub-steps per step; move the mouse, close the window to stop")
+    while not viewer.closed and (args.steps is None or steps < args.steps):
+        # Head for the mouse at up to full speed: the paper's Figure 7.
+        target = base._renderer.to_world(viewer.mouse())
+        delta = target - base.world.manipulator_position
+        action = np.clip(delta / (base._speed * base._dt), -1.0, 1.0)
+        _, _, terminated, truncated, _ = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    print(f"played {steps} steps")
+    return 0
 
 
 def _run_mesh(args: argparse.Namespace) -> int:
@@ -93,6 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "mesh":
             return _run_mesh(args)
+        if args.command == "play":
+            return _run_play(args)
+        if args.command == "bench":
+            return _run_bench(args)
     except (ValueError, OSError) as exc:
         print(f"gradelastic {args.command}: error: {exc}", file=sys.stderr)
         return 2

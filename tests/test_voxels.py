@@ -89,14 +89,14 @@ def test_png_grey_and_alpha(tmp_path):
     grey = np.zeros((4, 6), dtype=np.uint8)  # rows = y from the top, cols = x
     grey[0, :2] = 200  # top-left corner
     grey[3, 5] = 127  # below the cut: empty
-    Image.fromarray(grey, mode="L").save(tmp_path / "g.png")
+    Image.fromarray(grey).save(tmp_path / "g.png")
     mask = load_png(tmp_path / "g.png")
     assert mask.shape == (6, 4)  # [x, y]
     assert mask[0, 3] and mask[1, 3] and mask.sum() == 2  # top row has the largest y
     rgba = np.zeros((3, 3, 4), dtype=np.uint8)
     rgba[..., :3] = 255  # white everywhere, material only where opaque
     rgba[1, 1, 3] = 255
-    Image.fromarray(rgba, mode="RGBA").save(tmp_path / "a.png")
+    Image.fromarray(rgba).save(tmp_path / "a.png")
     assert load_voxels(tmp_path / "a.png").sum() == 1
 
 

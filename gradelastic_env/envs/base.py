@@ -1,0 +1,324 @@
+"""What Push and Shape share: a top-down table scene with an elastic body, a
+kinematic rigid circle driven by a velocity command, walls around a square arena,
+the observation of the body's surface, action checks, divergence handling and
+rendering. The task (goal sampling, reward, termination) is the subclass's.
+
+Data flow: scene keywords -> mesh (``choose_mesh``) -> ``World`` -> this env.
+Physics state and stepping live in :class:`gradelastic_env.world.World`; this
+module never touches the kernels.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+
+from ..scene import MeshChoice, choose_mesh, resolve_scene
+from ..world import HalfPlane, Manipulator, Plasticity, SimulationDiverged, World
+
+__all__ = ["TabletopEnv"]
+
+WALL_FRICTION = 0.3
+
+# Keywords every tabletop scene takes; a task adds its own.
+COMMON_KEYWORDS = (
+    "shape",
+    "size",
+    "body_diameter",
+    "stiffness",
+    "density",
+    "damping",
+    "poisson",
+    "table_friction",
+    "control_dt",
+    "manipulator_radius",
+    "manipulator_speed",
+    "manipulator_friction",
+    "grade",
+    "max_level",
+    "element_budget",
+    "arena_half_size",
+    "render_width",
+    "render_height",
+)
+
+
+class TabletopEnv(gym.Env):
+    """Base class of the GradElastic tabletop tasks (see PushEnv and ShapeEnv)."""
+
+    metadata = {
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 20,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+    scene_name = ""
+    task_keywords: tuple[str, ...] = ()
+    plastic = False
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        cfg = resolve_scene(self.scene_name, COMMON_KEYWORDS + self.task_keywords, kwargs)
+        self.config = cfg
+        half = cfg["arena_half_size"]
+        if cfg["body_diameter"] + 4 * cfg["manipulator_radius"] >= 2 * half:
+            raise ValueError(
+                "body_diameter + 4 * manipulator_radius must be smaller than the arena "
+                f"(2 * arena_half_size = {2 * half}), got body_diameter={cfg['body_diameter']}, "
+                f"manipulator_radius={cfg['manipulator_radius']}"
+            )
+        self.mesh_choice: MeshChoice = choose_mesh(
+            cfg["shape"],
+            cfg["size"],
+            cfg["grade"],
+            cfg["max_level"],
+            cfg["element_budget"],
+            dim=2,
+            body_diameter=cfg["body_diameter"],
+            density=cfg["density"],
+            stiffness=cfg["stiffness"],
+        )
+        mesh = self.mesh_choice.mesh
+        self.mesh = mesh
+        # The body's rest shape, centred on its centre of mass at the origin.
+        mass = np.asarray(mesh.vertex_mass)
+        self._rest = mesh.rest_positions - (mass @ mesh.rest_positions) / mass.sum()
+        self._mass = mass
+        self._radius = cfg["manipulator_radius"]
+        self._speed = cfg["manipulator_speed"]
+        self._half = half
+        self._dt = cfg["control_dt"]
+        walls = [
+            HalfPlane((1.0, 0.0), -half, WALL_FRICTION),
+            HalfPlane((-1.0, 0.0), -half, WALL_FRICTION),
+            HalfPlane((0.0, 1.0), -half, WALL_FRICTION),
+            HalfPlane((0.0, -1.0), -half, WALL_FRICTION),
+        ]
+        plasticity = None
+        if self.plastic:
+            plasticity = Plasticity(
+                yield_strain=cfg["plastic_yield"],
+                creep=max(cfg["plastic_creep"], 1e-12),
+                cap=max(cfg["plastic_cap"], 1e-12),
+            )
+        self.world = World(
+            mesh,
+            walls=walls,
+            table_friction=cfg["table_friction"],
+            damping=cfg["damping"],
+            beta=cfg["poisson"],
+            plasticity=plasticity,
+            control_dt=self._dt,
+            manipulator=Manipulator(
+                radius=self._radius,
+                position=(0.0, 0.0),
+                max_speed=self._speed,
+                friction=cfg["manipulator_friction"],
+            ),
+        )
+        self.substeps, self.substep_dt = self.world.substeps_for(self._dt)
+        # Surface vertices in loop order (outer loops counter-clockwise, holes clockwise).
+        self._loops = mesh.surface_loops()
+        self._surface = np.concatenate(self._loops)
+        self.metadata = {**self.metadata, "render_fps": max(1, int(round(1.0 / self._dt)))}
+
+        n_obs = 2 * len(self._surface) + 8 + self._goal_size()
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(n_obs,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self._obs = np.zeros(n_obs, dtype=np.float32)
+        self._contact_force = np.zeros(2)
+        self._diverged = False
+        self._renderer = None
+        self._viewer = None
+
+    # --- for subclasses --------------------------------------------------------------
+
+    def _goal_size(self) -> int:
+        raise NotImplementedError
+
+    def _goal_observation(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _sample_task(self) -> None:
+        raise NotImplementedError
+
+    def _task_step(self) -> tuple[float, bool, dict]:
+        """``(reward, success, reward terms)`` after a control step."""
+        raise NotImplementedError
+
+    def _render_goal(self) -> dict:
+        return {}
+
+    # --- shared pieces ---------------------------------------------------------------
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.world.positions
+
+    def body_centre(self) -> np.ndarray:
+        """Centre of mass of the body."""
+        return (self._mass @ self.world.positions) / self._mass.sum()
+
+    def surface_positions(self) -> np.ndarray:
+        return self.world.positions[self._surface]
+
+    def manipulator_gap(self) -> float:
+        """Distance from the circle's rim to the nearest surface vertex (0 in contact)."""
+        d = np.linalg.norm(self.surface_positions() - self.world.manipulator_position, axis=1)
+        return float(max(d.min() - self._radius, 0.0))
+
+    def _place(self, body_centre: np.ndarray, manipulator: np.ndarray) -> None:
+        self.world.reset()
+        self.world.set_positions(self._rest + body_centre)
+        self.world.manipulator_position = manipulator
+        self.world.manipulator_velocity = np.zeros(2)
+
+    def _sample_manipulator_start(self, body_centre: np.ndarray) -> np.ndarray:
+        """A point in the arena clear of the body by at least one radius."""
+        half = self._half - self._radius
+        clearance = self._radius * 2 + np.linalg.norm(self._rest, axis=1).max()
+        for _ in range(1000):
+            p = self.np_random.uniform(-half, half, size=2)
+            if np.linalg.norm(p - body_centre) > clearance:
+                return p
+        raise RuntimeError("could not place the manipulator clear of the body")
+
+    def _observe(self) -> np.ndarray:
+        x = self.world.positions
+        s = 1.0 / self._half
+        obs = self._obs
+        n = 2 * len(self._surface)
+        obs[:n] = (x[self._surface] * s).ravel()
+        obs[n : n + 2] = self.world.manipulator_position * s
+        obs[n + 2 : n + 4] = self.world.manipulator_velocity / self._speed
+        obs[n + 4 : n + 6] = self.body_centre() * s
+        obs[n + 6 : n + 8] = self._body_velocity() / self._speed
+        obs[n + 8 :] = self._goal_observation()
+        # Walls keep every point inside the arena up to contact round-off: clip so the
+        # declared bounds hold exactly.
+        np.clip(obs, -1.0, 1.0, out=obs)
+        return obs.copy()
+
+    def _body_velocity(self) -> np.ndarray:
+        return (self._mass @ self.world.velocities) / self._mass.sum()
+
+    def _check_action(self, action) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be an array of shape (2,), got {action!r}") from None
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()}")
+        return np.clip(a, -1.0, 1.0)
+
+    def _base_info(self) -> dict:
+        return {
+            "elements": self.mesh.n_elements,
+            "vertices": self.mesh.n_vertices,
+            "substeps": self.substeps,
+            "contact_force": self._contact_force.copy(),
+            "diverged": self._diverged,
+            "mesh": self.mesh_choice.describe(),
+        }
+
+    # --- Gymnasium API ---------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._contact_force[:] = 0.0
+        self._diverged = False
+        self._sample_task()
+        info = {**self._base_info(), **self._reset_info()}
+        if self.render_mode == "human":
+            self.render()
+        return self._observe(), info
+
+    def _reset_info(self) -> dict:
+        return {}
+
+    def step(self, action):
+        a = self._check_action(action)
+        target = self.world.manipulator_position + a * self._speed * self._dt
+        # The circle stays inside the arena: move it to the clamped point exactly.
+        lim = self._half - self._radius
+        target = np.clip(target, -lim, lim)
+        self.world.manipulator_velocity = (target - self.world.manipulator_position) / self._dt
+        truncated = False
+        try:
+            result = self.world.step(self._dt)
+            self._contact_force[:] = result.contact_force
+        except SimulationDiverged:
+            # The world rolled back to the last good state: end the episode there.
+            self._diverged = True
+            self._contact_force[:] = 0.0
+            truncated = True
+        reward, success, terms = self._task_step()
+        if self._diverged:
+            reward = 0.0
+        terminated = bool(success) and not self._diverged
+        info = {**self._base_info(), **terms, "is_success": bool(success)}
+        if self.render_mode == "human":
+            self.render()
+        return self._observe(), float(reward), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or "
+                "'human' to gymnasium.make"
+            )
+            return None
+        frame = self._frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            from ..viewer import Viewer
+
+            self._viewer = Viewer(frame.shape[1], frame.shape[0], self.metadata["render_fps"])
+        self._viewer.show(frame)
+        return None
+
+    def _frame(self) -> np.ndarray:
+        if self._renderer is None:
+            from ..render import FrameRenderer
+
+            h = self._half
+            self._renderer = FrameRenderer(
+                self.mesh, (-h, h, -h, h), self.config["render_width"], self.config["render_height"]
+            )
+        text = f"{self.mesh.n_elements} elements  {self.substeps} sub-steps"
+        return self._renderer.draw(
+            self.world.positions,
+            self.world.manipulator_position,
+            self._radius,
+            text=text,
+            **self._render_goal(),
+        )
+
+    def close(self):
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_viewer"] = None  # a window does not pickle; it reopens on render
+        return state
+
+    def __repr__(self) -> str:
+        return (
+            f"<{type(self).__name__} mesh({self.mesh_choice.describe()}), "
+            f"vertices={self.mesh.n_vertices}, substeps={self.substeps}>"
+        )
+
+    __str__ = __repr__

@@ -1,0 +1,145 @@
+"""GradElastic/Push-v0: push an elastic body to a goal with a rigid circle."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import TabletopEnv
+
+__all__ = ["PushEnv"]
+
+
+class PushEnv(TabletopEnv):
+    """
+    ## Description
+
+    A soft elastic body lies on a table seen from above, inside a square arena with
+    walls. A rigid circle, driven by a velocity command, pushes it; the task is to
+    bring the body's centre of mass within ``goal_tolerance`` of a goal point that
+    is drawn anew at every reset. The body is simulated with the elastic element
+    model of Miyazaki et al. on a gradational resolution mesh (small elements on
+    the surface, large inside), stepped with as many stable sub-steps per control
+    step as its stiffness needs; table friction stops it when it is not pushed.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: the circle's velocity command ``(vx, vy)`` as a
+    fraction of ``manipulator_speed``. Actions outside ``[-1, 1]`` are clipped; a
+    NaN/inf action or one of another shape raises ``ValueError`` and changes
+    nothing. The circle stops at the walls.
+
+    ## Observation Space
+
+    ``Box(-1, 1, (2 S + 10,), float32)``, positions divided by ``arena_half_size``
+    and velocities by ``manipulator_speed``, with ``S`` the number of surface
+    vertices of the scene's mesh (fixed per scene: ``env.unwrapped.mesh``):
+
+    | Index            | Observation                                            |
+    |------------------|--------------------------------------------------------|
+    | 0 .. 2S-1        | surface vertices ``x0, y0, x1, y1, ...`` in loop order |
+    | 2S, 2S+1         | circle centre                                          |
+    | 2S+2, 2S+3       | circle velocity                                        |
+    | 2S+4, 2S+5       | body centre of mass                                    |
+    | 2S+6, 2S+7       | body centre-of-mass velocity                           |
+    | 2S+8, 2S+9       | goal point                                             |
+
+    ## Rewards
+
+    The sum of three terms, each also in ``info``:
+
+    - ``reward_progress``: ``10 x`` the decrease of the centre-to-goal distance
+      this step (arena units);
+    - ``reward_contact``: ``-0.5 x`` the gap between the circle's rim and the
+      body's surface (arena units), zero while touching: it leads the circle to
+      the body;
+    - ``reward_success``: ``+10`` on the step that reaches the goal.
+
+    ## Starting State
+
+    The body at rest in its rest shape, its centre of mass uniformly within
+    ``0.2`` of the arena centre; the goal uniformly in the arena at least
+    ``0.3 x arena_half_size`` from the body and clear of the walls by the body's
+    radius; the circle at rest, uniformly in the arena clear of the body.
+
+    ## Episode End
+
+    - Termination: the centre of mass is within ``goal_tolerance`` of the goal
+      (``info["is_success"]``).
+    - Truncation: ``max_episode_steps`` (200 at ``control_dt = 0.05``: 10 s), or a
+      simulator divergence (``info["diverged"] = True``; the state is the last good
+      one; never seen with the stability-derived sub-steps).
+
+    ## Arguments
+
+    ``gymnasium.make("GradElastic/Push-v0", **kwargs)``; defaults from
+    ``configs/scenes/push.yaml``:
+
+    - ``shape`` (``"ball"``): a primitive (``ball``, ``box``, ``ring``, ``lshape``,
+      ``star``) or a ``.png`` / ``.npy`` mask path; ``size`` voxels across;
+    - ``body_diameter``: the body's size in world units;
+    - ``stiffness``, ``density``, ``damping``, ``poisson``: the material (stiffer
+      costs sub-steps, never stability);
+    - ``table_friction`` (deceleration ``mu g`` of the table), ``control_dt``;
+    - ``manipulator_radius``, ``manipulator_speed``, ``manipulator_friction``;
+    - ``grade``, ``max_level``: the gradational mesh; ``element_budget``: pick
+      the most accurate mesh with at most that many elements instead;
+    - ``arena_half_size``, ``goal_tolerance``, ``render_width``, ``render_height``;
+    - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
+
+    ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``
+    (force on the circle), ``diverged``, ``is_success``, ``distance``, ``mesh``
+    and the reward terms.
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    scene_name = "push"
+    task_keywords = ("goal_tolerance",)
+    success_bonus = 10.0
+    progress_weight = 10.0
+    contact_weight = 0.5
+
+    def _goal_size(self) -> int:
+        return 2
+
+    def _goal_observation(self) -> np.ndarray:
+        return self.goal / self._half
+
+    def _sample_task(self) -> None:
+        rng = self.np_random
+        body = rng.uniform(-0.2, 0.2, size=2) * self._half
+        body_radius = float(np.linalg.norm(self._rest, axis=1).max())
+        lim = self._half - body_radius - self._radius
+        for _ in range(1000):
+            goal = rng.uniform(-lim, lim, size=2)
+            if np.linalg.norm(goal - body) >= 0.3 * self._half:
+                break
+        self.goal = goal
+        self._place(body, self._sample_manipulator_start(body))
+        self._distance = self._goal_distance()
+
+    def _goal_distance(self) -> float:
+        return float(np.linalg.norm(self.body_centre() - self.goal))
+
+    def _reset_info(self) -> dict:
+        return {"distance": self._distance, "is_success": False}
+
+    def _task_step(self):
+        distance = self._goal_distance()
+        progress = self.progress_weight * (self._distance - distance) / self._half
+        self._distance = distance
+        contact = -self.contact_weight * self.manipulator_gap() / self._half
+        success = distance <= self.config["goal_tolerance"]
+        bonus = self.success_bonus if success else 0.0
+        terms = {
+            "reward_progress": progress,
+            "reward_contact": contact,
+            "reward_success": bonus,
+            "distance": distance,
+        }
+        return progress + contact + bonus, success, terms
+
+    def _render_goal(self) -> dict:
+        return {"goal": self.goal, "goal_radius": self.config["goal_tolerance"]}

@@ -1,0 +1,207 @@
+"""GradElastic/Shape-v0: press an elasto-plastic body into a target outline."""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from .base import TabletopEnv
+
+__all__ = ["ShapeEnv", "TARGETS", "target_outline", "outline_iou"]
+
+# The target family: name -> (semi-axis ratio a/b, kind). Every target has the
+# body's rest area, so plastic creep (which keeps the area) can reach it.
+TARGETS = ("ellipse_1.6", "ellipse_2.2", "bar", "dent")
+OUTLINE_POINTS = 32
+RASTER = 48
+
+
+def target_outline(kind: str, area: float, angle: float, n: int = 128) -> np.ndarray:
+    """Counter-clockwise outline ``(n, 2)`` of the given area, its centroid at the origin."""
+    t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    if kind.startswith("ellipse_"):
+        ratio = float(kind.split("_")[1])
+        pts = np.stack([ratio**0.5 * np.cos(t), ratio**-0.5 * np.sin(t)], axis=1)
+    elif kind == "bar":
+        # a rounded bar (superellipse, exponent 6) of aspect 2.5
+        e = 2.0 / 6.0
+        c, s = np.cos(t), np.sin(t)
+        pts = np.stack([2.5**0.5 * np.sign(c) * np.abs(c) ** e, 2.5**-0.5 * np.sign(s) * np.abs(s) ** e], 1)
+    elif kind == "dent":
+        # a disk pressed in on one side (a bean): radius dips by 90% around angle 0
+        r = 1.0 - 0.9 * np.exp(-((np.angle(np.exp(1j * t))) ** 2) / (2 * 0.6**2))
+        pts = np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+    else:
+        raise ValueError(f"unknown target {kind!r}; allowed: {', '.join(TARGETS)}")
+    x, y = pts[:, 0], pts[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    raw = 0.5 * np.sum(cross)
+    # centre on the area centroid, the point compared with the body's centre of mass
+    centroid = np.stack([np.sum((x + np.roll(x, -1)) * cross), np.sum((y + np.roll(y, -1)) * cross)])
+    pts = (pts - centroid / (6.0 * raw)) * np.sqrt(area / raw)
+    c, s = np.cos(angle), np.sin(angle)
+    return pts @ np.array([[c, s], [-s, c]])
+
+
+def resample_closed(points: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points evenly spaced by arc length along a closed polyline."""
+    closed = np.vstack([points, points[:1]])
+    seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    u = np.linspace(0.0, s[-1], n, endpoint=False)
+    return np.stack([np.interp(u, s, closed[:, k]) for k in range(2)], axis=1)
+
+
+def _raster(loops: list[np.ndarray], centre: np.ndarray, half: float) -> np.ndarray:
+    """Even-odd fill of closed loops on a ``RASTER x RASTER`` grid over
+    ``centre +- half``; holes come out empty because their loops are filled again."""
+    img = Image.new("1", (RASTER, RASTER), 0)
+    draw = ImageDraw.Draw(img)
+    scale = RASTER / (2.0 * half)
+    acc = np.zeros((RASTER, RASTER), dtype=bool)
+    for loop in loops:
+        img.paste(0, (0, 0, RASTER, RASTER))
+        pix = (loop - centre + half) * scale
+        draw.polygon([tuple(p) for p in pix], fill=1)
+        acc ^= np.asarray(img, dtype=bool)
+    return acc
+
+
+def outline_iou(loops: list[np.ndarray], target: np.ndarray, half: float) -> float:
+    """Intersection over union of the region inside ``loops`` and inside the
+    ``target`` outline, both rastered around the target's centre (its origin)."""
+    centre = np.zeros(2)
+    a = _raster(loops, centre, half)
+    b = _raster([target], centre, half)
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 0.0
+
+
+class ShapeEnv(TabletopEnv):
+    """
+    ## Description
+
+    An elasto-plastic body (a soft clay-like disk by default) lies on a table
+    seen from above; a rigid circle driven by a velocity command presses it. Past
+    a yield strain the body's rest shape creeps toward its deformed shape (keeping
+    its area), so dents stay. The task is to shape the body into a target outline
+    drawn at every reset from a small family — ellipses of aspect ratio 1.6 and
+    2.2, a rounded bar, a disk with a dent — at a random orientation. The target
+    is compared with the body's outline wherever the body is: the target is
+    centred on the body's centre of mass.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: the circle's velocity command ``(vx, vy)`` as a
+    fraction of ``manipulator_speed``; clipped to ``[-1, 1]``; NaN/inf or a wrong
+    shape raises ``ValueError`` and changes nothing.
+
+    ## Observation Space
+
+    ``Box(-1, 1, (2 S + 8 + 64,), float32)``, positions divided by
+    ``arena_half_size`` and velocities by ``manipulator_speed``, ``S`` surface
+    vertices:
+
+    | Index            | Observation                                              |
+    |------------------|----------------------------------------------------------|
+    | 0 .. 2S-1        | surface vertices ``x0, y0, ...`` in loop order           |
+    | 2S, 2S+1         | circle centre                                            |
+    | 2S+2, 2S+3       | circle velocity                                          |
+    | 2S+4, 2S+5       | body centre of mass                                      |
+    | 2S+6, 2S+7       | body centre-of-mass velocity                             |
+    | 2S+8 .. 2S+71    | target outline, 32 points ``x, y`` evenly spaced, placed |
+    |                  | on the body's centre of mass                             |
+
+    ## Rewards
+
+    - ``reward_iou``: ``10 x`` the change of the IoU between the body and the
+      target this step (both rastered on a 48 x 48 grid around the body);
+    - ``reward_contact``: ``-0.2 x`` the gap between the circle's rim and the
+      body's surface (arena units);
+    - ``reward_success``: ``+10`` on the step that reaches ``success_threshold``.
+
+    ## Starting State
+
+    The body at rest, undeformed, centred within ``0.1`` of the arena centre; a
+    target kind and orientation drawn uniformly; the circle at rest clear of the
+    body.
+
+    ## Episode End
+
+    - Termination: IoU >= ``success_threshold`` (``info["is_success"]``).
+    - Truncation: ``max_episode_steps`` (200) or a simulator divergence
+      (``info["diverged"] = True``).
+
+    ## Arguments
+
+    As for ``GradElastic/Push-v0`` (``shape``, ``size``, ``body_diameter``,
+    ``stiffness``, ``density``, ``damping``, ``poisson``, ``table_friction``,
+    ``control_dt``, ``manipulator_radius``, ``manipulator_speed``,
+    ``manipulator_friction``, ``grade``, ``max_level``, ``element_budget``,
+    ``arena_half_size``, ``render_width``, ``render_height``), plus
+    ``plastic_yield`` (strain at which creep starts), ``plastic_creep`` (creep
+    rate, 1/s), ``plastic_cap`` (largest relative change of an element's rest
+    shape) and ``success_threshold``; defaults from ``configs/scenes/shape.yaml``.
+    ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``,
+    ``diverged``, ``is_success``, ``iou``, ``target`` and the reward terms.
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    scene_name = "shape"
+    task_keywords = ("plastic_yield", "plastic_creep", "plastic_cap", "success_threshold")
+    plastic = True
+    success_bonus = 10.0
+    iou_weight = 10.0
+    contact_weight = 0.2
+
+    def _goal_size(self) -> int:
+        return 2 * OUTLINE_POINTS
+
+    def _rest_area(self) -> float:
+        return float(self.mesh.element_volume.sum())
+
+    def _sample_task(self) -> None:
+        rng = self.np_random
+        self.target_kind = TARGETS[int(rng.integers(len(TARGETS)))]
+        angle = float(rng.uniform(0.0, np.pi))
+        self._target = target_outline(self.target_kind, self._rest_area(), angle)
+        self._target_points = resample_closed(self._target, OUTLINE_POINTS)
+        self._iou_half = 0.75 * float(np.ptp(self._target, axis=0).max()) + 0.05
+        body = rng.uniform(-0.1, 0.1, size=2) * self._half
+        self._place(body, self._sample_manipulator_start(body))
+        self._iou = self.iou()
+
+    def iou(self) -> float:
+        """IoU of the body's outline with the target centred on the body."""
+        x = self.world.positions
+        centre = self.body_centre()
+        loops = [x[loop] - centre for loop in self._loops]
+        return outline_iou(loops, self._target, self._iou_half)
+
+    def _goal_observation(self) -> np.ndarray:
+        return ((self._target_points + self.body_centre()) / self._half).ravel()
+
+    def _reset_info(self) -> dict:
+        return {"iou": self._iou, "target": self.target_kind, "is_success": False}
+
+    def _task_step(self):
+        iou = self.iou()
+        change = self.iou_weight * (iou - self._iou)
+        self._iou = iou
+        contact = -self.contact_weight * self.manipulator_gap() / self._half
+        success = iou >= self.config["success_threshold"]
+        bonus = self.success_bonus if success else 0.0
+        terms = {
+            "reward_iou": change,
+            "reward_contact": contact,
+            "reward_success": bonus,
+            "iou": iou,
+            "target": self.target_kind,
+        }
+        return change + contact + bonus, success, terms
+
+    def _render_goal(self) -> dict:
+        return {"target_outline": self._target + self.body_centre()}
