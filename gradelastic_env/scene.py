@@ -35,14 +35,19 @@ class SceneError(ValueError):
     """A scene keyword is unknown or has a value outside what is allowed."""
 
 
+def _is_number(value) -> bool:
+    numeric = isinstance(value, (int, float, np.integer, np.floating))
+    return numeric and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _positive(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if not _is_number(value) or value <= 0:
         raise SceneError(f"{name} must be a positive finite number, got {value!r}")
     return float(value)
 
 
 def _non_negative(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+    if not _is_number(value) or value < 0:
         raise SceneError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
 

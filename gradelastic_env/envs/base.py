@@ -10,6 +10,7 @@ module never touches the kernels.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -91,7 +92,7 @@ class TabletopEnv(gym.Env):
         # The body's rest shape, centred on its centre of mass at the origin.
         mass = np.asarray(mesh.vertex_mass)
         self._rest = mesh.rest_positions - (mass @ mesh.rest_positions) / mass.sum()
-        self._mass = mass
+        self._mass_fraction = mass / mass.sum()
         self._radius = cfg["manipulator_radius"]
         self._speed = cfg["manipulator_speed"]
         self._half = half
@@ -165,15 +166,16 @@ class TabletopEnv(gym.Env):
 
     def body_centre(self) -> np.ndarray:
         """Centre of mass of the body."""
-        return (self._mass @ self.world.positions) / self._mass.sum()
+        return self._mass_fraction @ self.world.positions
 
     def surface_positions(self) -> np.ndarray:
         return self.world.positions[self._surface]
 
     def manipulator_gap(self) -> float:
         """Distance from the circle's rim to the nearest surface vertex (0 in contact)."""
-        d = np.linalg.norm(self.surface_positions() - self.world.manipulator_position, axis=1)
-        return float(max(d.min() - self._radius, 0.0))
+        rel = self.surface_positions() - self.world.manipulator_position
+        nearest = float(np.sqrt(np.min(np.einsum("ij,ij->i", rel, rel))))
+        return max(nearest - self._radius, 0.0)
 
     def _place(self, body_centre: np.ndarray, manipulator: np.ndarray) -> None:
         self.world.reset()
@@ -208,7 +210,7 @@ class TabletopEnv(gym.Env):
         return obs.copy()
 
     def _body_velocity(self) -> np.ndarray:
-        return (self._mass @ self.world.velocities) / self._mass.sum()
+        return self._mass_fraction @ self.world.velocities
 
     def _check_action(self, action) -> np.ndarray:
         try:
@@ -217,7 +219,7 @@ class TabletopEnv(gym.Env):
             raise ValueError(f"action must be an array of shape (2,), got {action!r}") from None
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,), got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
             raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()}")
         return np.clip(a, -1.0, 1.0)
 

@@ -1,0 +1,269 @@
+"""Benchmarks (``gradelastic bench perf`` and ``gradelastic bench env``).
+
+They measure speed; they assert nothing. ``perf`` gives the paper's Table 1
+figures — microseconds per vertex per sub-step and the largest ball that runs in
+real time with the plain per-element ``k = 10000`` and unit vertex masses — for
+the gradational mesh and the full-resolution reference, on one thread and on all.
+``env`` gives environment steps per second. ``NUMBA_NUM_THREADS`` caps the threads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import time
+
+import numpy as np
+
+from .mesh import Mesh, build_mesh
+from .voxels import make_shape
+
+
+def cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _threads():
+    import numba
+
+    return numba.config.NUMBA_NUM_THREADS
+
+
+def paper_mesh(mesh: Mesh, k: float = 10000.0) -> Mesh:
+    """The paper's Table 1 setting: plain ``k`` per element, unit mass per vertex."""
+    plain = mesh.with_material(stiffness=k, stiffness_mode="per_element")
+    ones = np.ones(mesh.n_vertices)
+    ones.flags.writeable = False
+    return dataclasses.replace(plain, vertex_mass=ones)
+
+
+def _deformed_world(mesh: Mesh, parallel: bool, seed: int = 0):
+    """A world whose body starts slightly deformed and moving, so every element
+    has work to do (rotations are extracted from non-trivial shapes)."""
+    from .world import World
+
+    world = World(mesh, parallel=parallel, damping=0.5, control_dt=1.0 / 30.0)
+    rng = np.random.default_rng(seed)
+    x = np.asarray(mesh.rest_positions) * (1.0 + 0.02 * rng.standard_normal(mesh.dim))
+    x = x + 0.05 * mesh.voxel_size * rng.standard_normal(x.shape)
+    world.set_positions(x, 0.1 * rng.standard_normal(x.shape))
+    return world
+
+
+def time_substeps(mesh: Mesh, parallel: bool, min_seconds: float = 0.3,
+                  substeps_per_call: int = 20) -> dict:
+    """Wall time per sub-step and per vertex-step of ``mesh``'s world."""
+    world = _deformed_world(mesh, parallel)
+    dt = world.dt_max * 0.999
+    control = substeps_per_call * dt
+    world.step(control)  # compile / load the cache, warm the caches
+    calls, substeps, elapsed = 0, 0, 0.0
+    start = time.perf_counter()
+    while elapsed < min_seconds or calls < 3:
+        result = world.step(control)
+        substeps += result.substeps
+        calls += 1
+        elapsed = time.perf_counter() - start
+    per_substep = elapsed / substeps
+    return {
+        "elements": mesh.n_elements,
+        "vertices": mesh.n_vertices,
+        "us_per_substep": per_substep * 1e6,
+        "us_per_vertex_step": per_substep * 1e6 / mesh.n_vertices,
+        "dt_max": world.dt_max,
+    }
+
+
+def seconds_per_sim_second(mesh: Mesh, parallel: bool) -> tuple[float, int]:
+    """Wall seconds per simulated second with the sub-step from the stability bound."""
+    world = _deformed_world(mesh, parallel)
+    n_sub, _ = world.substeps_for(1.0 / 30.0)
+    world.step()
+    steps, start = 0, time.perf_counter()
+    while True:
+        world.step()
+        steps += 1
+        elapsed = time.perf_counter() - start
+        if elapsed > 0.25 or steps >= 60:
+            break
+    return elapsed / (steps / 30.0), n_sub
+
+
+def largest_realtime_ball(dim: int, reference: bool, parallel: bool, sizes) -> dict:
+    """Grow the ball until a simulated second costs more than a wall second."""
+    best = None
+    for size in sizes:
+        grid = make_shape("ball", dim, size)
+        mesh = build_mesh(grid, max_level=0 if reference else None)
+        ratio, n_sub = seconds_per_sim_second(paper_mesh(mesh), parallel)
+        row = {"size": size, "elements": mesh.n_elements, "vertices": mesh.n_vertices,
+               "seconds_per_sim_second": ratio, "substeps_per_second": n_sub * 30}
+        if ratio > 1.0:
+            return {"realtime": best, "first_too_slow": row}
+        best = row
+    return {"realtime": best, "first_too_slow": None}
+
+
+PERF_MESHES = {
+    "2d": {"reference_box64": ("box", 64, 0), "gradational_ball64": ("ball", 64, None)},
+    "3d": {"reference_box16": ("box", 16, 0), "gradational_ball32": ("ball", 32, None)},
+}
+REALTIME_SIZES = {
+    2: (32, 64, 128, 256, 512, 768, 1024, 1536, 2048),
+    3: (10, 16, 24, 32, 40, 48, 56, 64, 72, 80, 96, 112, 128),
+}
+REALTIME_REFERENCE_SIZES = {
+    2: (16, 32, 48, 64, 96, 128, 192, 256, 384, 512),
+    3: (6, 8, 10, 12, 16, 20, 24, 28, 32, 40, 48),
+}
+
+
+def run_perf(quick: bool = False, log=print) -> dict:
+    import numba
+
+    threads = _threads()
+    out = {"threads": threads, "cpu": cpu_name(), "us_per_vertex_step": {},
+           "us_per_vertex_step_parallel": {}, "parallel_speedup": {}}
+    for dim_key, meshes in PERF_MESHES.items():
+        dim = 2 if dim_key == "2d" else 3
+        out["us_per_vertex_step"][dim_key] = {}
+        out["us_per_vertex_step_parallel"][dim_key] = {}
+        out["parallel_speedup"][dim_key] = {}
+        for name, (shape, size, max_level) in meshes.items():
+            mesh = paper_mesh(build_mesh(make_shape(shape, dim, size), max_level=max_level))
+            numba.set_num_threads(1)
+            serial = time_substeps(mesh, parallel=False, min_seconds=0.1 if quick else 0.4)
+            numba.set_num_threads(threads)
+            par = time_substeps(mesh, parallel=True, min_seconds=0.1 if quick else 0.4)
+            out["us_per_vertex_step"][dim_key][name] = serial["us_per_vertex_step"]
+            out["us_per_vertex_step_parallel"][dim_key][name] = par["us_per_vertex_step"]
+            out["parallel_speedup"][dim_key][name] = serial["us_per_substep"] / par["us_per_substep"]
+            log(f"{dim_key} {name:<20} {mesh.n_elements:>7} elements {mesh.n_vertices:>7} vertices  "
+                f"{serial['us_per_vertex_step']:.4f} us/vertex-step on 1 thread, "
+                f"{par['us_per_vertex_step']:.4f} on {threads} "
+                f"(x{out['parallel_speedup'][dim_key][name]:.2f})")
+    # A large mesh, where threads pay off.
+    big = paper_mesh(build_mesh(make_shape("ball", 3, 96 if not quick else 48)))
+    numba.set_num_threads(1)
+    s = time_substeps(big, parallel=False, min_seconds=0.2)
+    numba.set_num_threads(threads)
+    p = time_substeps(big, parallel=True, min_seconds=0.2)
+    out["large_mesh"] = {"elements": big.n_elements, "vertices": big.n_vertices,
+                         "us_per_vertex_step": s["us_per_vertex_step"],
+                         "us_per_vertex_step_parallel": p["us_per_vertex_step"],
+                         "parallel_speedup": s["us_per_substep"] / p["us_per_substep"]}
+    log(f"3d large ball           {big.n_elements:>7} elements {big.n_vertices:>7} vertices  "
+        f"{s['us_per_vertex_step']:.4f} us/vertex-step on 1 thread, "
+        f"{p['us_per_vertex_step']:.4f} on {threads} (x{out['large_mesh']['parallel_speedup']:.2f})")
+
+    out["realtime_elements"], out["realtime_elements_reference"] = {}, {}
+    out["realtime_detail"] = {}
+    for dim in (2, 3):
+        key = f"{dim}d"
+        sizes = REALTIME_SIZES[dim][: 4 if quick else None]
+        ref_sizes = REALTIME_REFERENCE_SIZES[dim][: 4 if quick else None]
+        grad = largest_realtime_ball(dim, False, threads > 1, sizes)
+        ref = largest_realtime_ball(dim, True, threads > 1, ref_sizes)
+        out["realtime_elements"][key] = grad["realtime"]["elements"] if grad["realtime"] else 0
+        out["realtime_elements_reference"][key] = ref["realtime"]["elements"] if ref["realtime"] else 0
+        out["realtime_detail"][key] = {"gradational": grad, "reference": ref}
+        for label, res in (("gradational", grad), ("reference", ref)):
+            rt = res["realtime"]
+            more = "" if res["first_too_slow"] else " (largest size tried)"
+            if rt:
+                log(f"{key} real time, {label:<11}: ball {rt['size']:>4} = {rt['elements']:>7} "
+                    f"elements, {rt['vertices']:>7} vertices, {rt['substeps_per_second']} sub-steps/s, "
+                    f"{rt['seconds_per_sim_second']:.2f} s per simulated s{more}")
+    return out
+
+
+def _time_env(make, steps: int, render: bool) -> dict:
+    env = make()
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+    for i in range(20):
+        env.step(actions[i])
+        if render:
+            env.render()
+    base = env.unwrapped
+    world_time = 0.0
+    original = base.world.step
+
+    def timed(control_dt=None):
+        nonlocal world_time
+        t = time.perf_counter()
+        r = original(control_dt)
+        world_time += time.perf_counter() - t
+        return r
+
+    base.world.step = timed
+    start = time.perf_counter()
+    for i in range(steps):
+        _, _, terminated, truncated, _ = env.step(actions[i % 256])
+        if render:
+            env.render()
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    base.world.step = original
+    env.close()
+    return {"steps_per_second": steps / elapsed, "physics_fraction": world_time / elapsed,
+            "substeps": base.substeps, "elements": base.mesh.n_elements}
+
+
+def _time_vec(env_id: str, mode: str, steps: int) -> float:
+    import gymnasium as gym
+
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+    envs.reset(seed=0)
+    envs.action_space.seed(0)
+    for _ in range(10):
+        envs.step(envs.action_space.sample())
+    start = time.perf_counter()
+    for _ in range(steps):
+        envs.step(envs.action_space.sample())
+    elapsed = time.perf_counter() - start
+    envs.close()
+    return 2 * steps / elapsed
+
+
+def run_env(quick: bool = False, log=print) -> dict:
+    import gymnasium as gym
+
+    import gradelastic_env
+
+    n = 300 if quick else 3000
+    out = {}
+    for env_id in gradelastic_env.ENV_IDS:
+        raw = _time_env(lambda env_id=env_id: gym.make(env_id).unwrapped, n, False)
+        wrapped = _time_env(lambda env_id=env_id: gym.make(env_id), n, False)
+        rendered = _time_env(
+            lambda env_id=env_id: gym.make(env_id, render_mode="rgb_array"), n // 3, True
+        )
+        row = {
+            "steps_per_second": wrapped["steps_per_second"],
+            "steps_per_second_unwrapped": raw["steps_per_second"],
+            "physics_fraction": wrapped["physics_fraction"],
+            "rendered_steps_per_second": rendered["steps_per_second"],
+            "vec_sync_2_steps_per_second": _time_vec(env_id, "sync", n // 4),
+            "vec_async_2_steps_per_second": _time_vec(env_id, "async", n // 4),
+            "substeps": wrapped["substeps"],
+            "elements": wrapped["elements"],
+        }
+        out[env_id] = row
+        log(f"{env_id}: {row['steps_per_second']:.0f} steps/s "
+            f"(unwrapped {row['steps_per_second_unwrapped']:.0f}; "
+            f"physics {100 * row['physics_fraction']:.0f}% of the time), "
+            f"{row['rendered_steps_per_second']:.0f} rendered steps/s, make_vec x2: "
+            f"sync {row['vec_sync_2_steps_per_second']:.0f}, async {row['vec_async_2_steps_per_second']:.0f} "
+            f"steps/s; {row['elements']} elements, {row['substeps']} sub-steps per step")
+    return out
+
