@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from scipy import ndimage
@@ -58,7 +58,7 @@ __all__ = ["Mesh", "build_mesh", "STIFFNESS_MODES", "unit_components"]
 STIFFNESS_MODES = ("material", "per_element")
 
 
-@lru_cache(maxsize=None)
+@cache
 def unit_components(dim: int) -> tuple[np.ndarray, np.ndarray]:
     """Face-connected pieces of every fill pattern of a 2x2 (2x2x2) block.
 
