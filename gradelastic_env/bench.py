@@ -49,7 +49,9 @@ def _deformed_world(mesh: Mesh, parallel: bool, seed: int = 0):
     has work to do (rotations are extracted from non-trivial shapes)."""
     from .world import World
 
-    world = World(mesh, parallel=parallel, damping=0.5, control_dt=1.0 / 30.0)
+    # No damping: the paper's model has none, and it would tie the sub-step to the
+    # density-lumped damping weights rather than to the unit masses of the setting.
+    world = World(mesh, parallel=parallel, control_dt=1.0 / 30.0)
     rng = np.random.default_rng(seed)
     x = np.asarray(mesh.rest_positions) * (1.0 + 0.02 * rng.standard_normal(mesh.dim))
     x = x + 0.05 * mesh.voxel_size * rng.standard_normal(x.shape)

@@ -58,10 +58,16 @@ def _build_parser() -> argparse.ArgumentParser:
     play.add_argument("--seed", type=int, default=0)
     play.add_argument("--steps", type=_non_negative_int, default=None,
                       help="stop after this many steps (default: until the window closes)")
-    bench = sub.add_parser("bench", help="measure speed (perf: the simulator; env: the environments)")
-    bench.add_argument("what", choices=("perf", "env"))
+    bench = sub.add_parser(
+        "bench",
+        help="measure (perf: simulator speed; env: env steps/s; accuracy: error against run "
+        "time; stability: the stress sweep)",
+    )
+    bench.add_argument("what", choices=("perf", "env", "accuracy", "stability"))
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
-    bench.add_argument("--quick", action="store_true", help="smaller sizes and shorter timings")
+    bench.add_argument("--quick", action="store_true", help="smaller sizes and shorter runs")
+    bench.add_argument("--out", metavar="DIR", default=None,
+                       help="accuracy: folder for accuracy.json, accuracy.md, accuracy.png")
     return parser
 
 
@@ -69,9 +75,26 @@ def _run_bench(args: argparse.Namespace) -> int:
     from . import bench
 
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
-    result = bench.run_perf(args.quick, log) if args.what == "perf" else bench.run_env(args.quick, log)
+    if args.what == "accuracy":
+        if args.out is None:
+            raise ValueError("bench accuracy needs --out DIR")
+        from .accuracy import run_accuracy
+
+        result = run_accuracy(args.out, quick=args.quick, log=log)
+    elif args.out is not None:
+        raise ValueError(f"--out applies to 'bench accuracy', not to 'bench {args.what}'")
+    elif args.what == "stability":
+        from .stability import run_stability
+
+        result = run_stability(quick=args.quick, log=log)
+    elif args.what == "perf":
+        result = bench.run_perf(args.quick, log)
+    else:
+        result = bench.run_env(args.quick, log)
     if args.json:
         print(json.dumps(result))
+    if args.what == "stability" and not all(c.get("passed") for c in result["cases"]):
+        return 1
     return 0
 
 

@@ -3,8 +3,12 @@
 
 Every function here is a free ``@njit(cache=True)`` kernel over flat arrays with the
 layout below; none allocates per call in its hot loop (the caller owns the
-workspaces), none imports gymnasium, and none uses ``fastmath`` (the divergence
-checks downstream need NaN to stay NaN).
+workspaces) and none imports gymnasium. The element and vertex loops are written out
+per dimension in the range kernels (``element_range_2d/3d``, ``vertex_range_2d/3d``),
+which every pass calls once per chunk: no hot loop calls a helper that takes arrays.
+The hot kernels allow only FMA contraction (``fastmath={"contract"}``: rounding
+changes, NaN and inf propagate as without it); no ``nnan``/``ninf``/``reassoc``, so
+the divergence checks downstream see NaN as NaN.
 
 Array layout (``E`` elements, ``V`` vertices, ``nnz`` element entries, ``d`` dims):
 
@@ -42,25 +46,37 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 __all__ = [
     "rotation_2d",
     "extract_rotation_3d",
     "quat_to_matrix",
-    "element_forces",
+    "element_range_2d",
+    "element_range_3d",
     "element_pass",
     "element_pass_parallel",
-    "vertex_update",
+    "vertex_range_2d",
+    "vertex_range_3d",
     "vertex_pass",
     "vertex_pass_parallel",
     "element_energy",
+    "element_energy_range",
     "rest_determinants",
+    "state_summary",
+    "n_chunks",
+    "sum_energy",
 ]
 
 # Below this fraction of the element's scale the 2D angle is undefined (a perfectly
 # mirrored symmetric element): keep the previous angle instead of atan2(0, 0) = 0.
 _ANGLE_EPS = 1e-12
+
+# Only FMA contraction: NaN and inf propagate exactly as without it.
+_CONTRACT = {"contract"}
+
+# 1/n constants of the small-angle series of cos(h) and sin(h)/h (3D rotation step)
+_C6, _C12, _C20, _C30, _C42 = 1.0 / 6.0, 1.0 / 12.0, 1.0 / 20.0, 1.0 / 30.0, 1.0 / 42.0
 
 
 # ----------------------------------------------------------------------------------
@@ -82,7 +98,7 @@ def rotation_2d(a00, a01, a10, a11, theta_prev, scale):
     return math.atan2(s, c)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def quat_to_matrix(w, x, y, z):
     """Rotation matrix of a unit quaternion, as 9 scalars ``r00, r01, ..., r22``."""
     return (
@@ -98,7 +114,7 @@ def quat_to_matrix(w, x, y, z):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy, qz,
                         max_iter, tol):
     """Rotational part of a 3x3 ``A`` (Müller et al. 2016), warm-started from ``q``.
@@ -120,251 +136,256 @@ def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
         wz = (r00 * a10 - r10 * a00) + (r01 * a11 - r11 * a01) + (r02 * a12 - r12 * a02)
         den = abs(r00 * a00 + r10 * a10 + r20 * a20 + r01 * a01 + r11 * a11 + r21 * a21
                   + r02 * a02 + r12 * a12 + r22 * a22) + eps
-        wx /= den
-        wy /= den
-        wz /= den
-        angle = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if not angle >= tol:  # also stops on NaN, which the caller then reports
+        inv = 1.0 / den
+        wx *= inv
+        wy *= inv
+        wz *= inv
+        angle2 = wx * wx + wy * wy + wz * wz
+        if not angle2 >= tol * tol:  # also stops on NaN, which the caller then reports
             break
-        h = 0.5 * angle
-        s = math.sin(h) / angle
-        dw, dx, dy, dz = math.cos(h), wx * s, wy * s, wz * s
+        # dq = exp(ω/2) = (cos h, sin(h)/|ω| ω) with h = |ω|/2. A warm-started step is
+        # tiny: for h < 0.01 the series in h² through h⁶ (truncation < 1e-20) is exact
+        # to round-off and needs neither sqrt nor sin/cos.
+        h2 = 0.25 * angle2
+        if h2 < 1e-4:
+            dw = 1.0 - h2 * 0.5 * (1.0 - h2 * _C12 * (1.0 - h2 * _C30))
+            s = 0.5 * (1.0 - h2 * _C6 * (1.0 - h2 * _C20 * (1.0 - h2 * _C42)))
+        else:
+            angle = math.sqrt(angle2)
+            h = 0.5 * angle
+            dw = math.cos(h)
+            s = math.sin(h) / angle
+        dx, dy, dz = wx * s, wy * s, wz * s
         # q ← dq ⊗ q (rotation applied on the left, as R ← exp(ω) R)
         nw = dw * qw - dx * qx - dy * qy - dz * qz
         nx = dw * qx + dx * qw + dy * qz - dz * qy
         ny = dw * qy - dx * qz + dy * qw + dz * qx
         nz = dw * qz + dx * qy - dy * qx + dz * qw
-        norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        qw, qx, qy, qz = nw / norm, nx / norm, ny / norm, nz / norm
+        qw, qx, qy, qz = nw, nx, ny, nz
+    # dq is a unit quaternion, so q only drifts from unit length by round-off: one
+    # normalisation per call (not per iteration) keeps it a proper rotation.
+    inv_norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw *= inv_norm
+    qx *= inv_norm
+    qy *= inv_norm
+    qz *= inv_norm
     return qw, qx, qy, qz
 
 
 # ----------------------------------------------------------------------------------
 # Per-element goals and forces
+#
+# The element loops are written out per dimension inside ``element_range_2d`` /
+# ``element_range_3d`` (scalar 2-/3-vectors, no per-element call that takes arrays:
+# such a call costs ~100-250 ns in argument marshalling and NRT reference counting,
+# more than the element's arithmetic, and ``inline="always"`` does not remove it).
+# Every pass — serial, ``prange``, and the fused sub-step loops of ``world.py`` —
+# calls a range function once per chunk of elements, so the serial and parallel
+# paths run the very same code and agree bit for bit.
 # ----------------------------------------------------------------------------------
 
 
-@njit(cache=True)
-def _element_2d(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot, entry_force,
-                damping, beta, plastic, yield_strain, creep_dt, cap):
-    """Forces of element ``e`` (2D) into ``entry_force``; returns its elastic energy."""
-    o0 = offsets[e]
-    o1 = offsets[e + 1]
-    inv_n = 1.0 / (o1 - o0)
-    cx = 0.0
-    cy = 0.0
-    for j in range(o0, o1):
-        cx += x[verts[j], 0]
-        cy += x[verts[j], 1]
-    cx *= inv_n
-    cy *= inv_n
-    a00 = a01 = a10 = a11 = 0.0
-    scale = 0.0
-    for j in range(o0, o1):
-        px = x[verts[j], 0] - cx
-        py = x[verts[j], 1] - cy
-        a00 += px * q[j, 0]
-        a01 += px * q[j, 1]
-        a10 += py * q[j, 0]
-        a11 += py * q[j, 1]
-        scale += q[j, 0] * q[j, 0] + q[j, 1] * q[j, 1] + px * px + py * py
-    theta = rotation_2d(a00, a01, a10, a11, rot[e, 0], scale)
-    rot[e, 0] = theta
-    cs = math.cos(theta)
-    sn = math.sin(theta)
-    # Goal map M (g_i = c + M q_i): the rotation, optionally blended with the
-    # area-preserving linear fit (Müller et al. 2005), which stiffens volume change.
-    m00 = cs
-    m01 = -sn
-    m10 = sn
-    m11 = cs
-    if beta > 0.0:
-        s00 = s01 = s11 = 0.0
-        for j in range(o0, o1):
-            s00 += q[j, 0] * q[j, 0]
-            s01 += q[j, 0] * q[j, 1]
-            s11 += q[j, 1] * q[j, 1]
-        sdet = s00 * s11 - s01 * s01
-        if sdet > 0.0:
-            # A_lin = A_pq A_qq⁻¹
-            l00 = (a00 * s11 - a01 * s01) / sdet
-            l01 = (a01 * s00 - a00 * s01) / sdet
-            l10 = (a10 * s11 - a11 * s01) / sdet
-            l11 = (a11 * s00 - a10 * s01) / sdet
-            ldet = l00 * l11 - l01 * l10
-            # An inverted fit (det <= 0) would hold the inversion: use R alone then.
-            if ldet > 0.0:
-                f = 1.0 / math.sqrt(ldet)
-                m00 = beta * l00 * f + (1.0 - beta) * cs
-                m01 = beta * l01 * f - (1.0 - beta) * sn
-                m10 = beta * l10 * f + (1.0 - beta) * sn
-                m11 = beta * l11 * f + (1.0 - beta) * cs
-    ke = k[e]
-    energy = 0.0
-    for j in range(o0, o1):
-        px = x[verts[j], 0] - cx
-        py = x[verts[j], 1] - cy
-        dx = m00 * q[j, 0] + m01 * q[j, 1] - px
-        dy = m10 * q[j, 0] + m11 * q[j, 1] - py
-        entry_force[j, 0] = ke * dx
-        entry_force[j, 1] = ke * dy
-        energy += dx * dx + dy * dy
-    energy *= 0.5 * ke
-    if damping > 0.0:
-        # Project the velocities on the element's rigid motion v_cm + ω × p and damp
-        # only the rest, so translation and spin are not slowed down.
+@njit(cache=True, fastmath=_CONTRACT)
+def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                     entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                     creep_dt, cap, store_angle):
+    """Goals and forces of the 2D elements ``e0 <= e < e1`` (see :func:`element_pass`).
+
+    ``store_angle``: write the angle θ = atan2(...) into ``rot``. The force itself
+    uses ``(cos θ, sin θ)`` straight from ``A`` (one sqrt instead of atan2, cos and
+    sin); θ is only needed as the state (and as the fallback of a degenerate element,
+    where every angle is equally optimal), so a sub-step loop may store it on its
+    last sub-step only.
+    """
+    has_damp = damping > 0.0
+    for e in range(e0, e1):
+        o0 = offsets[e]
+        o1 = offsets[e + 1]
+        inv_n = 1.0 / (o1 - o0)
+        cx = 0.0
+        cy = 0.0
         vx = 0.0
         vy = 0.0
         for j in range(o0, o1):
-            vx += v[verts[j], 0]
-            vy += v[verts[j], 1]
+            i = verts[j]
+            cx += x[i, 0]
+            cy += x[i, 1]
+            if has_damp:
+                vx += v[i, 0]
+                vy += v[i, 1]
+        cx *= inv_n
+        cy *= inv_n
         vx *= inv_n
         vy *= inv_n
+        a00 = a01 = a10 = a11 = 0.0
+        scale = 0.0
         ang = 0.0
         inertia = 0.0
         for j in range(o0, o1):
-            px = x[verts[j], 0] - cx
-            py = x[verts[j], 1] - cy
-            ang += px * (v[verts[j], 1] - vy) - py * (v[verts[j], 0] - vx)
-            inertia += px * px + py * py
-        om = ang / inertia if inertia > 0.0 else 0.0
-        c = damping * mass_share[e]
-        for j in range(o0, o1):
-            px = x[verts[j], 0] - cx
-            py = x[verts[j], 1] - cy
-            entry_force[j, 0] -= c * (v[verts[j], 0] - vx + om * py)
-            entry_force[j, 1] -= c * (v[verts[j], 1] - vy - om * px)
-    if plastic:
-        # Strain = RMS deviation of the unrotated shape from the rest shape.
-        dev = 0.0
-        qq = 0.0
-        for j in range(o0, o1):
-            px = x[verts[j], 0] - cx
-            py = x[verts[j], 1] - cy
-            ux = cs * px + sn * py - q[j, 0]  # (Rᵀ p - q)
-            uy = -sn * px + cs * py - q[j, 1]
-            dev += ux * ux + uy * uy
-            qq += q[j, 0] * q[j, 0] + q[j, 1] * q[j, 1]
-        strain = math.sqrt(dev / qq)
-        if strain > yield_strain:
-            alpha = creep_dt * (1.0 - yield_strain / strain)
-            if alpha > 1.0:
-                alpha = 1.0
+            i = verts[j]
+            px = x[i, 0] - cx
+            py = x[i, 1] - cy
+            q0j = q[j, 0]
+            q1j = q[j, 1]
+            a00 += px * q0j
+            a01 += px * q1j
+            a10 += py * q0j
+            a11 += py * q1j
+            scale += q0j * q0j + q1j * q1j + px * px + py * py
+            if has_damp:
+                ang += px * (v[i, 1] - vy) - py * (v[i, 0] - vx)
+                inertia += px * px + py * py
+            # p_j kept in the entry's force slot until the force overwrites it
+            entry_force[j, 0] = px
+            entry_force[j, 1] = py
+        # rotation_2d, with cos/sin of atan2(s, c) as c/r, s/r
+        s_ = a10 - a01
+        c_ = a00 + a11
+        r_ = math.sqrt(s_ * s_ + c_ * c_)
+        if r_ <= _ANGLE_EPS * scale:
+            theta = rot[e, 0]
+            cs = math.cos(theta)
+            sn = math.sin(theta)
+        else:
+            cs = c_ / r_
+            sn = s_ / r_
+            if store_angle:
+                rot[e, 0] = math.atan2(s_, c_)
+        # Goal map M (g_i = c + M q_i): the rotation, optionally blended with the
+        # area-preserving linear fit (Müller et al. 2005), which stiffens volume change.
+        m00 = cs
+        m01 = -sn
+        m10 = sn
+        m11 = cs
+        if beta > 0.0:
+            s00 = s01 = s11 = 0.0
             for j in range(o0, o1):
-                px = x[verts[j], 0] - cx
-                py = x[verts[j], 1] - cy
-                q[j, 0] += alpha * (cs * px + sn * py - q[j, 0])
-                q[j, 1] += alpha * (-sn * px + cs * py - q[j, 1])
-            _plastic_cap_and_volume(o0, o1, q, q0, rest_det[e], cap)
-    return energy
+                s00 += q[j, 0] * q[j, 0]
+                s01 += q[j, 0] * q[j, 1]
+                s11 += q[j, 1] * q[j, 1]
+            sdet = s00 * s11 - s01 * s01
+            if sdet > 0.0:
+                # A_lin = A_pq A_qq⁻¹
+                l00 = (a00 * s11 - a01 * s01) / sdet
+                l01 = (a01 * s00 - a00 * s01) / sdet
+                l10 = (a10 * s11 - a11 * s01) / sdet
+                l11 = (a11 * s00 - a10 * s01) / sdet
+                ldet = l00 * l11 - l01 * l10
+                # An inverted fit (det <= 0) would hold the inversion: use R alone then.
+                if ldet > 0.0:
+                    f = 1.0 / math.sqrt(ldet)
+                    m00 = beta * l00 * f + (1.0 - beta) * cs
+                    m01 = beta * l01 * f - (1.0 - beta) * sn
+                    m10 = beta * l10 * f + (1.0 - beta) * sn
+                    m11 = beta * l11 * f + (1.0 - beta) * cs
+        ke = k[e]
+        energy = 0.0
+        if has_damp:
+            # Project the velocities on the element's rigid motion v_cm + ω × p and
+            # damp only the rest, so translation and spin are not slowed down.
+            om = ang / inertia if inertia > 0.0 else 0.0
+            c = damping * mass_share[e]
+            for j in range(o0, o1):
+                i = verts[j]
+                px = entry_force[j, 0]
+                py = entry_force[j, 1]
+                dx = m00 * q[j, 0] + m01 * q[j, 1] - px
+                dy = m10 * q[j, 0] + m11 * q[j, 1] - py
+                entry_force[j, 0] = ke * dx - c * (v[i, 0] - vx + om * py)
+                entry_force[j, 1] = ke * dy - c * (v[i, 1] - vy - om * px)
+                energy += dx * dx + dy * dy
+        else:
+            for j in range(o0, o1):
+                px = entry_force[j, 0]
+                py = entry_force[j, 1]
+                dx = m00 * q[j, 0] + m01 * q[j, 1] - px
+                dy = m10 * q[j, 0] + m11 * q[j, 1] - py
+                entry_force[j, 0] = ke * dx
+                entry_force[j, 1] = ke * dy
+                energy += dx * dx + dy * dy
+        elem_energy[e] = energy * (0.5 * ke)
+        if plastic:
+            # Strain = RMS deviation of the unrotated shape from the rest shape.
+            dev = 0.0
+            qq = 0.0
+            for j in range(o0, o1):
+                i = verts[j]
+                px = x[i, 0] - cx
+                py = x[i, 1] - cy
+                ux = cs * px + sn * py - q[j, 0]  # (Rᵀ p - q)
+                uy = -sn * px + cs * py - q[j, 1]
+                dev += ux * ux + uy * uy
+                qq += q[j, 0] * q[j, 0] + q[j, 1] * q[j, 1]
+            strain = math.sqrt(dev / qq)
+            if strain > yield_strain:
+                alpha = creep_dt * (1.0 - yield_strain / strain)
+                if alpha > 1.0:
+                    alpha = 1.0
+                for j in range(o0, o1):
+                    i = verts[j]
+                    px = x[i, 0] - cx
+                    py = x[i, 1] - cy
+                    q[j, 0] += alpha * (cs * px + sn * py - q[j, 0])
+                    q[j, 1] += alpha * (-sn * px + cs * py - q[j, 1])
+                # Cap: sqrt(Σ|q - q0|² / Σ|q0|²) <= cap (the change is scaled back onto
+                # the cap). Volume: q scaled so det Σ q qᵀ equals the rest value, which
+                # keeps the rest area exactly for an affine creep. Σ q stays zero.
+                dev = 0.0
+                ref = 0.0
+                for j in range(o0, o1):
+                    u0 = q[j, 0] - q0[j, 0]
+                    u1 = q[j, 1] - q0[j, 1]
+                    dev += u0 * u0
+                    ref += q0[j, 0] * q0[j, 0]
+                    dev += u1 * u1
+                    ref += q0[j, 1] * q0[j, 1]
+                if dev > cap * cap * ref:
+                    s = cap * math.sqrt(ref / dev)
+                    for j in range(o0, o1):
+                        q[j, 0] = q0[j, 0] + s * (q[j, 0] - q0[j, 0])
+                        q[j, 1] = q0[j, 1] + s * (q[j, 1] - q0[j, 1])
+                s00 = s01 = s11 = 0.0
+                for j in range(o0, o1):
+                    s00 += q[j, 0] * q[j, 0]
+                    s01 += q[j, 0] * q[j, 1]
+                    s11 += q[j, 1] * q[j, 1]
+                det = s00 * s11 - s01 * s01
+                rd = rest_det[e]
+                if det > 0.0 and rd > 0.0:
+                    s = (rd / det) ** 0.25
+                    for j in range(o0, o1):
+                        q[j, 0] *= s
+                        q[j, 1] *= s
 
 
-@njit(cache=True)
-def _element_3d(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot, entry_force,
-                damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol):
-    """Forces of element ``e`` (3D) into ``entry_force``; returns its elastic energy."""
-    o0 = offsets[e]
-    o1 = offsets[e + 1]
-    inv_n = 1.0 / (o1 - o0)
-    cx = cy = cz = 0.0
-    for j in range(o0, o1):
-        i = verts[j]
-        cx += x[i, 0]
-        cy += x[i, 1]
-        cz += x[i, 2]
-    cx *= inv_n
-    cy *= inv_n
-    cz *= inv_n
-    a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-    for j in range(o0, o1):
-        i = verts[j]
-        px = x[i, 0] - cx
-        py = x[i, 1] - cy
-        pz = x[i, 2] - cz
-        a00 += px * q[j, 0]
-        a01 += px * q[j, 1]
-        a02 += px * q[j, 2]
-        a10 += py * q[j, 0]
-        a11 += py * q[j, 1]
-        a12 += py * q[j, 2]
-        a20 += pz * q[j, 0]
-        a21 += pz * q[j, 1]
-        a22 += pz * q[j, 2]
-    qw, qx, qy, qz = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22,
-                                         rot[e, 0], rot[e, 1], rot[e, 2], rot[e, 3],
-                                         max_iter, tol)
-    rot[e, 0] = qw
-    rot[e, 1] = qx
-    rot[e, 2] = qy
-    rot[e, 3] = qz
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(qw, qx, qy, qz)
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = r00, r01, r02, r10, r11, r12, r20, r21, r22
-    if beta > 0.0:
-        s00 = s01 = s02 = s11 = s12 = s22 = 0.0
-        for j in range(o0, o1):
-            s00 += q[j, 0] * q[j, 0]
-            s01 += q[j, 0] * q[j, 1]
-            s02 += q[j, 0] * q[j, 2]
-            s11 += q[j, 1] * q[j, 1]
-            s12 += q[j, 1] * q[j, 2]
-            s22 += q[j, 2] * q[j, 2]
-        # inverse of the symmetric A_qq by cofactors
-        c00 = s11 * s22 - s12 * s12
-        c01 = s02 * s12 - s01 * s22
-        c02 = s01 * s12 - s02 * s11
-        c11 = s00 * s22 - s02 * s02
-        c12 = s01 * s02 - s00 * s12
-        c22 = s00 * s11 - s01 * s01
-        sdet = s00 * c00 + s01 * c01 + s02 * c02
-        if sdet > 0.0:
-            l00 = (a00 * c00 + a01 * c01 + a02 * c02) / sdet
-            l01 = (a00 * c01 + a01 * c11 + a02 * c12) / sdet
-            l02 = (a00 * c02 + a01 * c12 + a02 * c22) / sdet
-            l10 = (a10 * c00 + a11 * c01 + a12 * c02) / sdet
-            l11 = (a10 * c01 + a11 * c11 + a12 * c12) / sdet
-            l12 = (a10 * c02 + a11 * c12 + a12 * c22) / sdet
-            l20 = (a20 * c00 + a21 * c01 + a22 * c02) / sdet
-            l21 = (a20 * c01 + a21 * c11 + a22 * c12) / sdet
-            l22 = (a20 * c02 + a21 * c12 + a22 * c22) / sdet
-            ldet = (l00 * (l11 * l22 - l12 * l21) - l01 * (l10 * l22 - l12 * l20)
-                    + l02 * (l10 * l21 - l11 * l20))
-            if ldet > 0.0:  # an inverted fit would hold the inversion: R alone then
-                f = beta / ldet ** (1.0 / 3.0)
-                b = 1.0 - beta
-                m00 = f * l00 + b * r00
-                m01 = f * l01 + b * r01
-                m02 = f * l02 + b * r02
-                m10 = f * l10 + b * r10
-                m11 = f * l11 + b * r11
-                m12 = f * l12 + b * r12
-                m20 = f * l20 + b * r20
-                m21 = f * l21 + b * r21
-                m22 = f * l22 + b * r22
-    ke = k[e]
-    energy = 0.0
-    for j in range(o0, o1):
-        i = verts[j]
-        px = x[i, 0] - cx
-        py = x[i, 1] - cy
-        pz = x[i, 2] - cz
-        dx = m00 * q[j, 0] + m01 * q[j, 1] + m02 * q[j, 2] - px
-        dy = m10 * q[j, 0] + m11 * q[j, 1] + m12 * q[j, 2] - py
-        dz = m20 * q[j, 0] + m21 * q[j, 1] + m22 * q[j, 2] - pz
-        entry_force[j, 0] = ke * dx
-        entry_force[j, 1] = ke * dy
-        entry_force[j, 2] = ke * dz
-        energy += dx * dx + dy * dy + dz * dz
-    energy *= 0.5 * ke
-    if damping > 0.0:
+@njit(cache=True, fastmath=_CONTRACT)
+def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                     entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                     creep_dt, cap, max_iter, tol):
+    """Goals and forces of the 3D elements ``e0 <= e < e1`` (see :func:`element_pass`)."""
+    has_damp = damping > 0.0
+    for e in range(e0, e1):
+        o0 = offsets[e]
+        o1 = offsets[e + 1]
+        inv_n = 1.0 / (o1 - o0)
+        cx = cy = cz = 0.0
         vx = vy = vz = 0.0
         for j in range(o0, o1):
             i = verts[j]
-            vx += v[i, 0]
-            vy += v[i, 1]
-            vz += v[i, 2]
+            cx += x[i, 0]
+            cy += x[i, 1]
+            cz += x[i, 2]
+            if has_damp:
+                vx += v[i, 0]
+                vy += v[i, 1]
+                vz += v[i, 2]
+        cx *= inv_n
+        cy *= inv_n
+        cz *= inv_n
         vx *= inv_n
         vy *= inv_n
         vz *= inv_n
+        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
         # angular momentum L = Σ p × (v - v_cm) and inertia I = Σ (|p|² 1 - p pᵀ)
         lx = ly = lz = 0.0
         i00 = i01 = i02 = i11 = i12 = i22 = 0.0
@@ -373,71 +394,199 @@ def _element_3d(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot, en
             px = x[i, 0] - cx
             py = x[i, 1] - cy
             pz = x[i, 2] - cz
-            ux = v[i, 0] - vx
-            uy = v[i, 1] - vy
-            uz = v[i, 2] - vz
-            lx += py * uz - pz * uy
-            ly += pz * ux - px * uz
-            lz += px * uy - py * ux
-            i00 += py * py + pz * pz
-            i11 += px * px + pz * pz
-            i22 += px * px + py * py
-            i01 -= px * py
-            i02 -= px * pz
-            i12 -= py * pz
-        # A collinear (collapsed) element has a singular I; the tiny ridge keeps ω
-        # finite and only changes it along the degenerate axis.
-        ridge = 1e-12 * (i00 + i11 + i22) + 1e-300
-        i00 += ridge
-        i11 += ridge
-        i22 += ridge
-        c00 = i11 * i22 - i12 * i12
-        c01 = i02 * i12 - i01 * i22
-        c02 = i01 * i12 - i02 * i11
-        c11 = i00 * i22 - i02 * i02
-        c12 = i01 * i02 - i00 * i12
-        c22 = i00 * i11 - i01 * i01
-        idet = i00 * c00 + i01 * c01 + i02 * c02
-        wx = (c00 * lx + c01 * ly + c02 * lz) / idet
-        wy = (c01 * lx + c11 * ly + c12 * lz) / idet
-        wz = (c02 * lx + c12 * ly + c22 * lz) / idet
-        c = damping * mass_share[e]
-        for j in range(o0, o1):
-            i = verts[j]
-            px = x[i, 0] - cx
-            py = x[i, 1] - cy
-            pz = x[i, 2] - cz
-            entry_force[j, 0] -= c * (v[i, 0] - vx - (wy * pz - wz * py))
-            entry_force[j, 1] -= c * (v[i, 1] - vy - (wz * px - wx * pz))
-            entry_force[j, 2] -= c * (v[i, 2] - vz - (wx * py - wy * px))
-    if plastic:
-        dev = 0.0
-        qq = 0.0
-        for j in range(o0, o1):
-            i = verts[j]
-            px = x[i, 0] - cx
-            py = x[i, 1] - cy
-            pz = x[i, 2] - cz
-            ux = r00 * px + r10 * py + r20 * pz - q[j, 0]  # (Rᵀ p - q)
-            uy = r01 * px + r11 * py + r21 * pz - q[j, 1]
-            uz = r02 * px + r12 * py + r22 * pz - q[j, 2]
-            dev += ux * ux + uy * uy + uz * uz
-            qq += q[j, 0] * q[j, 0] + q[j, 1] * q[j, 1] + q[j, 2] * q[j, 2]
-        strain = math.sqrt(dev / qq)
-        if strain > yield_strain:
-            alpha = creep_dt * (1.0 - yield_strain / strain)
-            if alpha > 1.0:
-                alpha = 1.0
+            q0j = q[j, 0]
+            q1j = q[j, 1]
+            q2j = q[j, 2]
+            a00 += px * q0j
+            a01 += px * q1j
+            a02 += px * q2j
+            a10 += py * q0j
+            a11 += py * q1j
+            a12 += py * q2j
+            a20 += pz * q0j
+            a21 += pz * q1j
+            a22 += pz * q2j
+            if has_damp:
+                ux = v[i, 0] - vx
+                uy = v[i, 1] - vy
+                uz = v[i, 2] - vz
+                lx += py * uz - pz * uy
+                ly += pz * ux - px * uz
+                lz += px * uy - py * ux
+                i00 += py * py + pz * pz
+                i11 += px * px + pz * pz
+                i22 += px * px + py * py
+                i01 -= px * py
+                i02 -= px * pz
+                i12 -= py * pz
+            # p_j kept in the entry's force slot until the force overwrites it
+            entry_force[j, 0] = px
+            entry_force[j, 1] = py
+            entry_force[j, 2] = pz
+        qw, qx, qy, qz = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22,
+                                             rot[e, 0], rot[e, 1], rot[e, 2], rot[e, 3],
+                                             max_iter, tol)
+        rot[e, 0] = qw
+        rot[e, 1] = qx
+        rot[e, 2] = qy
+        rot[e, 3] = qz
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(qw, qx, qy, qz)
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = (r00, r01, r02, r10, r11, r12,
+                                                       r20, r21, r22)
+        if beta > 0.0:
+            s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+            for j in range(o0, o1):
+                s00 += q[j, 0] * q[j, 0]
+                s01 += q[j, 0] * q[j, 1]
+                s02 += q[j, 0] * q[j, 2]
+                s11 += q[j, 1] * q[j, 1]
+                s12 += q[j, 1] * q[j, 2]
+                s22 += q[j, 2] * q[j, 2]
+            # inverse of the symmetric A_qq by cofactors
+            c00 = s11 * s22 - s12 * s12
+            c01 = s02 * s12 - s01 * s22
+            c02 = s01 * s12 - s02 * s11
+            c11 = s00 * s22 - s02 * s02
+            c12 = s01 * s02 - s00 * s12
+            c22 = s00 * s11 - s01 * s01
+            sdet = s00 * c00 + s01 * c01 + s02 * c02
+            if sdet > 0.0:
+                l00 = (a00 * c00 + a01 * c01 + a02 * c02) / sdet
+                l01 = (a00 * c01 + a01 * c11 + a02 * c12) / sdet
+                l02 = (a00 * c02 + a01 * c12 + a02 * c22) / sdet
+                l10 = (a10 * c00 + a11 * c01 + a12 * c02) / sdet
+                l11 = (a10 * c01 + a11 * c11 + a12 * c12) / sdet
+                l12 = (a10 * c02 + a11 * c12 + a12 * c22) / sdet
+                l20 = (a20 * c00 + a21 * c01 + a22 * c02) / sdet
+                l21 = (a20 * c01 + a21 * c11 + a22 * c12) / sdet
+                l22 = (a20 * c02 + a21 * c12 + a22 * c22) / sdet
+                ldet = (l00 * (l11 * l22 - l12 * l21) - l01 * (l10 * l22 - l12 * l20)
+                        + l02 * (l10 * l21 - l11 * l20))
+                if ldet > 0.0:  # an inverted fit would hold the inversion: R alone then
+                    f = beta / ldet ** (1.0 / 3.0)
+                    b = 1.0 - beta
+                    m00 = f * l00 + b * r00
+                    m01 = f * l01 + b * r01
+                    m02 = f * l02 + b * r02
+                    m10 = f * l10 + b * r10
+                    m11 = f * l11 + b * r11
+                    m12 = f * l12 + b * r12
+                    m20 = f * l20 + b * r20
+                    m21 = f * l21 + b * r21
+                    m22 = f * l22 + b * r22
+        ke = k[e]
+        energy = 0.0
+        if has_damp:
+            # A collinear (collapsed) element has a singular I; the tiny ridge keeps ω
+            # finite and only changes it along the degenerate axis.
+            ridge = 1e-12 * (i00 + i11 + i22) + 1e-300
+            i00 += ridge
+            i11 += ridge
+            i22 += ridge
+            c00 = i11 * i22 - i12 * i12
+            c01 = i02 * i12 - i01 * i22
+            c02 = i01 * i12 - i02 * i11
+            c11 = i00 * i22 - i02 * i02
+            c12 = i01 * i02 - i00 * i12
+            c22 = i00 * i11 - i01 * i01
+            idet = i00 * c00 + i01 * c01 + i02 * c02
+            wx = (c00 * lx + c01 * ly + c02 * lz) / idet
+            wy = (c01 * lx + c11 * ly + c12 * lz) / idet
+            wz = (c02 * lx + c12 * ly + c22 * lz) / idet
+            c = damping * mass_share[e]
+            for j in range(o0, o1):
+                i = verts[j]
+                px = entry_force[j, 0]
+                py = entry_force[j, 1]
+                pz = entry_force[j, 2]
+                q0j = q[j, 0]
+                q1j = q[j, 1]
+                q2j = q[j, 2]
+                dx = m00 * q0j + m01 * q1j + m02 * q2j - px
+                dy = m10 * q0j + m11 * q1j + m12 * q2j - py
+                dz = m20 * q0j + m21 * q1j + m22 * q2j - pz
+                entry_force[j, 0] = ke * dx - c * (v[i, 0] - vx - (wy * pz - wz * py))
+                entry_force[j, 1] = ke * dy - c * (v[i, 1] - vy - (wz * px - wx * pz))
+                entry_force[j, 2] = ke * dz - c * (v[i, 2] - vz - (wx * py - wy * px))
+                energy += dx * dx + dy * dy + dz * dz
+        else:
+            for j in range(o0, o1):
+                px = entry_force[j, 0]
+                py = entry_force[j, 1]
+                pz = entry_force[j, 2]
+                q0j = q[j, 0]
+                q1j = q[j, 1]
+                q2j = q[j, 2]
+                dx = m00 * q0j + m01 * q1j + m02 * q2j - px
+                dy = m10 * q0j + m11 * q1j + m12 * q2j - py
+                dz = m20 * q0j + m21 * q1j + m22 * q2j - pz
+                entry_force[j, 0] = ke * dx
+                entry_force[j, 1] = ke * dy
+                entry_force[j, 2] = ke * dz
+                energy += dx * dx + dy * dy + dz * dz
+        elem_energy[e] = energy * (0.5 * ke)
+        if plastic:
+            dev = 0.0
+            qq = 0.0
             for j in range(o0, o1):
                 i = verts[j]
                 px = x[i, 0] - cx
                 py = x[i, 1] - cy
                 pz = x[i, 2] - cz
-                q[j, 0] += alpha * (r00 * px + r10 * py + r20 * pz - q[j, 0])
-                q[j, 1] += alpha * (r01 * px + r11 * py + r21 * pz - q[j, 1])
-                q[j, 2] += alpha * (r02 * px + r12 * py + r22 * pz - q[j, 2])
-            _plastic_cap_and_volume(o0, o1, q, q0, rest_det[e], cap)
-    return energy
+                ux = r00 * px + r10 * py + r20 * pz - q[j, 0]  # (Rᵀ p - q)
+                uy = r01 * px + r11 * py + r21 * pz - q[j, 1]
+                uz = r02 * px + r12 * py + r22 * pz - q[j, 2]
+                dev += ux * ux + uy * uy + uz * uz
+                qq += q[j, 0] * q[j, 0] + q[j, 1] * q[j, 1] + q[j, 2] * q[j, 2]
+            strain = math.sqrt(dev / qq)
+            if strain > yield_strain:
+                alpha = creep_dt * (1.0 - yield_strain / strain)
+                if alpha > 1.0:
+                    alpha = 1.0
+                for j in range(o0, o1):
+                    i = verts[j]
+                    px = x[i, 0] - cx
+                    py = x[i, 1] - cy
+                    pz = x[i, 2] - cz
+                    q[j, 0] += alpha * (r00 * px + r10 * py + r20 * pz - q[j, 0])
+                    q[j, 1] += alpha * (r01 * px + r11 * py + r21 * pz - q[j, 1])
+                    q[j, 2] += alpha * (r02 * px + r12 * py + r22 * pz - q[j, 2])
+                # cap and rest volume, as in 2D
+                dev = 0.0
+                ref = 0.0
+                for j in range(o0, o1):
+                    u0 = q[j, 0] - q0[j, 0]
+                    u1 = q[j, 1] - q0[j, 1]
+                    u2 = q[j, 2] - q0[j, 2]
+                    dev += u0 * u0
+                    ref += q0[j, 0] * q0[j, 0]
+                    dev += u1 * u1
+                    ref += q0[j, 1] * q0[j, 1]
+                    dev += u2 * u2
+                    ref += q0[j, 2] * q0[j, 2]
+                if dev > cap * cap * ref:
+                    s = cap * math.sqrt(ref / dev)
+                    for j in range(o0, o1):
+                        q[j, 0] = q0[j, 0] + s * (q[j, 0] - q0[j, 0])
+                        q[j, 1] = q0[j, 1] + s * (q[j, 1] - q0[j, 1])
+                        q[j, 2] = q0[j, 2] + s * (q[j, 2] - q0[j, 2])
+                s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+                for j in range(o0, o1):
+                    s00 += q[j, 0] * q[j, 0]
+                    s01 += q[j, 0] * q[j, 1]
+                    s02 += q[j, 0] * q[j, 2]
+                    s11 += q[j, 1] * q[j, 1]
+                    s12 += q[j, 1] * q[j, 2]
+                    s22 += q[j, 2] * q[j, 2]
+                det = (s00 * (s11 * s22 - s12 * s12) - s01 * (s01 * s22 - s12 * s02)
+                       + s02 * (s01 * s12 - s11 * s02))
+                rd = rest_det[e]
+                if det > 0.0 and rd > 0.0:
+                    s = (rd / det) ** (1.0 / 6.0)
+                    for j in range(o0, o1):
+                        q[j, 0] *= s
+                        q[j, 1] *= s
+                        q[j, 2] *= s
 
 
 @njit(cache=True)
@@ -464,45 +613,21 @@ def _covariance_det(o0, o1, q):
 
 
 @njit(cache=True)
-def _plastic_cap_and_volume(o0, o1, q, q0, rest_det, cap):
-    """Limit the plastic change of one element's rest offsets and keep its volume.
-
-    Cap: ``sqrt(Σ|q - q0|² / Σ|q0|²) <= cap`` (the change is scaled back onto the cap).
-    Volume: ``q`` is scaled so ``det Σ q qᵀ`` equals the rest value, which keeps the
-    rest area (volume) exactly for an affine creep. ``Σ q`` stays zero throughout.
-    """
-    d = q.shape[1]
-    dev = 0.0
-    ref = 0.0
-    for j in range(o0, o1):
-        for a in range(d):
-            u = q[j, a] - q0[j, a]
-            dev += u * u
-            ref += q0[j, a] * q0[j, a]
-    if dev > cap * cap * ref:
-        s = cap * math.sqrt(ref / dev)
-        for j in range(o0, o1):
-            for a in range(d):
-                q[j, a] = q0[j, a] + s * (q[j, a] - q0[j, a])
-    det = _covariance_det(o0, o1, q)
-    if det > 0.0 and rest_det > 0.0:
-        s = (rest_det / det) ** (1.0 / (2.0 * d))
-        for j in range(o0, o1):
-            for a in range(d):
-                q[j, a] *= s
+def n_chunks(n, threads):
+    """Chunks a ``prange`` pass splits ``n`` items into: one per thread (numba
+    schedules a ``prange`` statically, so more chunks would not balance better).
+    ``threads`` comes from the caller (``numba.get_num_threads()`` in Python: called
+    inside a kernel it would make the kernel uncacheable)."""
+    return max(1, min(n, threads))
 
 
 @njit(cache=True)
-def element_forces(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot, entry_force,
-             damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol):
-    """Goals and forces of element ``e`` into its entries of ``entry_force`` (2D or 3D
-    by ``x``'s second axis); returns its elastic energy. See :func:`element_pass`."""
-    if x.shape[1] == 2:
-        return _element_2d(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                           entry_force, damping, beta, plastic, yield_strain, creep_dt, cap)
-    return _element_3d(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                       entry_force, damping, beta, plastic, yield_strain, creep_dt, cap,
-                       max_iter, tol)
+def sum_energy(elem_energy):
+    """Serial sum of the per-element energies (same order on every path)."""
+    total = 0.0
+    for e in range(elem_energy.shape[0]):
+        total += elem_energy[e]
+    return total
 
 
 @njit(cache=True)
@@ -518,49 +643,64 @@ def element_pass(x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot, entr
     for elements whose strain exceeds ``yield_strain``. ``beta`` in ``[0, 1]`` blends
     the volume-preserving linear fit into the goals (0: off). ``max_iter``/``tol``:
     3D rotation iterations per call and their stopping angle. ``x``'s second axis
-    picks 2D or 3D.
+    picks 2D or 3D (:func:`element_range_2d` / :func:`element_range_3d`).
     """
-    for e in range(offsets.shape[0] - 1):
-        elem_energy[e] = element_forces(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
-                                  rot, entry_force, damping, beta, plastic, yield_strain,
-                                  creep_dt, cap, max_iter, tol)
-    total = 0.0
-    for e in range(elem_energy.shape[0]):
-        total += elem_energy[e]
-    return total
+    n = offsets.shape[0] - 1
+    if x.shape[1] == 2:
+        element_range_2d(0, n, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                         creep_dt, cap, True)
+    else:
+        element_range_3d(0, n, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                         creep_dt, cap, max_iter, tol)
+    return sum_energy(elem_energy)
 
 
 @njit(cache=True, parallel=True)
+def _element_pass_chunks(threads, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                         creep_dt, cap, max_iter, tol):
+    """The ``prange`` loop of :func:`element_pass_parallel`."""
+    n = offsets.shape[0] - 1
+    nc = n_chunks(n, threads)
+    two = x.shape[1] == 2
+    for c in prange(nc):
+        lo = n * c // nc
+        hi = n * (c + 1) // nc
+        if two:
+            element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
+                             rot, entry_force, elem_energy, damping, beta, plastic,
+                             yield_strain, creep_dt, cap, True)
+        else:
+            element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
+                             rot, entry_force, elem_energy, damping, beta, plastic,
+                             yield_strain, creep_dt, cap, max_iter, tol)
+    return sum_energy(elem_energy)
+
+
 def element_pass_parallel(x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                           entry_force, elem_energy, damping, beta, plastic, yield_strain,
                           creep_dt, cap, max_iter, tol):
-    """:func:`element_pass` with the element loop in ``prange``.
+    """:func:`element_pass` with the elements split into one chunk per thread in
+    ``prange``.
 
     Race-free: element ``e`` writes only its own entries of ``entry_force``/``q`` and
     its row of ``rot``. The energy is summed serially afterwards, so the result is
     bit-identical to the serial path.
     """
-    for e in prange(offsets.shape[0] - 1):
-        elem_energy[e] = element_forces(e, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
-                                  rot, entry_force, damping, beta, plastic, yield_strain,
-                                  creep_dt, cap, max_iter, tol)
-    total = 0.0
-    for e in range(elem_energy.shape[0]):
-        total += elem_energy[e]
-    return total
+    return _element_pass_chunks(get_num_threads(), x, v, offsets, verts, q, q0, k, mass_share,
+                                rest_det, rot, entry_force, elem_energy, damping, beta,
+                                plastic, yield_strain, creep_dt, cap, max_iter, tol)
 
 
 @njit(cache=True)
-def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol):
-    """Elastic energy ``Σ_e k_e/2 Σ_i |x_i - g_i|²`` without touching any state.
-
-    ``rot`` is only read (copied into the workspace ``rot_scratch (E, r)``, where the
-    3D iteration is warm-started and converged), so calling it for a report does not
-    change the trajectory.
-    """
+def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
+                         elem_energy):
+    """Elastic energy of the elements ``e0 <= e < e1`` into ``elem_energy`` (see
+    :func:`element_energy`; only ``rot_scratch`` and ``elem_energy`` are written)."""
     d = x.shape[1]
-    total = 0.0
-    for e in range(offsets.shape[0] - 1):
+    for e in range(e0, e1):
         o0 = offsets[e]
         o1 = offsets[e + 1]
         inv_n = 1.0 / (o1 - o0)
@@ -622,8 +762,25 @@ def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol):
                 dy = r10 * q[j, 0] + r11 * q[j, 1] + r12 * q[j, 2] - (x[verts[j], 1] - c1)
                 dz = r20 * q[j, 0] + r21 * q[j, 1] + r22 * q[j, 2] - (x[verts[j], 2] - c2)
                 s += dx * dx + dy * dy + dz * dz
-        total += 0.5 * k[e] * s
-    return total
+        elem_energy[e] = 0.5 * k[e] * s
+
+
+
+
+@njit(cache=True)
+def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol):
+    """Elastic energy ``Σ_e k_e/2 Σ_i |x_i - g_i|²`` without touching any state.
+
+    ``rot`` is only read (copied into the workspace ``rot_scratch (E, r)``, where the
+    3D iteration is warm-started and converged), so calling it for a report does not
+    change the trajectory. Summed in element order, like every pass. (Allocates its
+    ``(E,)`` per-element energies: it is a report, not a sub-step kernel; the world's
+    sub-step loops call :func:`element_energy_range` with their workspace.)
+    """
+    n = offsets.shape[0] - 1
+    out = np.empty(n)
+    element_energy_range(0, n, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol, out)
+    return sum_energy(out)
 
 
 @njit(cache=True)
@@ -636,61 +793,150 @@ def rest_determinants(offsets, q):
     return out
 
 
+
 # ----------------------------------------------------------------------------------
-# Per-vertex gather + symplectic Euler + half-plane contact
+# Per-vertex gather + symplectic Euler + half-plane contact (written out per
+# dimension, like the element loops)
 # ----------------------------------------------------------------------------------
 
 
-@njit(cache=True)
-def vertex_update(i, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity, has_gravity, dt,
-            table_drag, table_friction, plane_normal, plane_offset, plane_friction):
-    """Gather, integrate and collide vertex ``i``; see :func:`vertex_pass`."""
-    d = x.shape[1]
-    im = inv_mass[i]
-    if im > 0.0:
-        for a in range(d):
-            f = 0.0
+@njit(cache=True, fastmath=_CONTRACT)
+def vertex_range_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                    has_gravity, dt, table_drag, table_friction, plane_normal, plane_offset,
+                    plane_friction):
+    """Gather, integrate and collide the 2D vertices ``i0 <= i < i1`` (see
+    :func:`vertex_pass`)."""
+    gx = gravity[0] if has_gravity else 0.0
+    gy = gravity[1] if has_gravity else 0.0
+    table = table_friction > 0.0 or table_drag > 0.0
+    drag_factor = 1.0 / (1.0 + dt * table_drag)
+    n_planes = plane_offset.shape[0]
+    for i in range(i0, i1):
+        im = inv_mass[i]
+        vx = v[i, 0]
+        vy = v[i, 1]
+        if im > 0.0:
+            fx = 0.0
+            fy = 0.0
             for j in range(vinc_offsets[i], vinc_offsets[i + 1]):
-                f += entry_force[vinc[j], a]
-            acc = f * im
+                jj = vinc[j]
+                fx += entry_force[jj, 0]
+                fy += entry_force[jj, 1]
+            ax = fx * im
+            ay = fy * im
             if has_gravity:
-                acc += gravity[a]
-            v[i, a] += dt * acc
-        if table_friction > 0.0 or table_drag > 0.0:
-            # Table under a top-down scene: linear drag and Coulomb friction, both
-            # applied implicitly (they can stop a vertex but never reverse it).
-            speed2 = 0.0
-            for a in range(d):
-                speed2 += v[i, a] * v[i, a]
-            speed = math.sqrt(speed2)
-            factor = 1.0 / (1.0 + dt * table_drag)
-            if table_friction > 0.0 and speed > 0.0:
-                factor *= max(0.0, speed - dt * table_friction) / speed
-            for a in range(d):
-                v[i, a] *= factor
-    for a in range(d):
-        x[i, a] += dt * v[i, a]
-    for p in range(plane_offset.shape[0]):
-        dist = -plane_offset[p]
-        for a in range(d):
-            dist += plane_normal[p, a] * x[i, a]
-        if dist < 0.0:
-            # Project out of the half-plane, remove the approaching normal velocity
-            # and let Coulomb friction take up to μ·|Δv_n| of the tangential speed.
-            vn = 0.0
-            for a in range(d):
-                x[i, a] -= dist * plane_normal[p, a]
-                vn += plane_normal[p, a] * v[i, a]
-            if vn < 0.0:
-                vt2 = 0.0
-                for a in range(d):
-                    v[i, a] -= vn * plane_normal[p, a]
-                    vt2 += v[i, a] * v[i, a]
-                vt = math.sqrt(vt2)
-                if vt > 0.0:
-                    keep = max(0.0, vt + plane_friction[p] * vn) / vt
-                    for a in range(d):
-                        v[i, a] *= keep
+                ax += gx
+                ay += gy
+            vx += dt * ax
+            vy += dt * ay
+            if table:
+                # Table under a top-down scene: linear drag and Coulomb friction, both
+                # applied implicitly (they can stop a vertex but never reverse it).
+                speed = math.sqrt(vx * vx + vy * vy)
+                factor = drag_factor
+                if table_friction > 0.0 and speed > 0.0:
+                    factor *= max(0.0, speed - dt * table_friction) / speed
+                vx *= factor
+                vy *= factor
+        xx = x[i, 0] + dt * vx
+        xy = x[i, 1] + dt * vy
+        for p in range(n_planes):
+            nx = plane_normal[p, 0]
+            ny = plane_normal[p, 1]
+            dist = -plane_offset[p] + nx * xx + ny * xy
+            if dist < 0.0:
+                # Project out of the half-plane, remove the approaching normal velocity
+                # and let Coulomb friction take up to μ·|Δv_n| of the tangential speed.
+                xx -= dist * nx
+                xy -= dist * ny
+                vn = nx * vx + ny * vy
+                if vn < 0.0:
+                    vx -= vn * nx
+                    vy -= vn * ny
+                    vt = math.sqrt(vx * vx + vy * vy)
+                    if vt > 0.0:
+                        keep = max(0.0, vt + plane_friction[p] * vn) / vt
+                        vx *= keep
+                        vy *= keep
+        x[i, 0] = xx
+        x[i, 1] = xy
+        v[i, 0] = vx
+        v[i, 1] = vy
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def vertex_range_3d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                    has_gravity, dt, table_drag, table_friction, plane_normal, plane_offset,
+                    plane_friction):
+    """Gather, integrate and collide the 3D vertices ``i0 <= i < i1`` (see
+    :func:`vertex_pass`)."""
+    gx = gravity[0] if has_gravity else 0.0
+    gy = gravity[1] if has_gravity else 0.0
+    gz = gravity[2] if has_gravity else 0.0
+    table = table_friction > 0.0 or table_drag > 0.0
+    drag_factor = 1.0 / (1.0 + dt * table_drag)
+    n_planes = plane_offset.shape[0]
+    for i in range(i0, i1):
+        im = inv_mass[i]
+        vx = v[i, 0]
+        vy = v[i, 1]
+        vz = v[i, 2]
+        if im > 0.0:
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for j in range(vinc_offsets[i], vinc_offsets[i + 1]):
+                jj = vinc[j]
+                fx += entry_force[jj, 0]
+                fy += entry_force[jj, 1]
+                fz += entry_force[jj, 2]
+            ax = fx * im
+            ay = fy * im
+            az = fz * im
+            if has_gravity:
+                ax += gx
+                ay += gy
+                az += gz
+            vx += dt * ax
+            vy += dt * ay
+            vz += dt * az
+            if table:
+                speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+                factor = drag_factor
+                if table_friction > 0.0 and speed > 0.0:
+                    factor *= max(0.0, speed - dt * table_friction) / speed
+                vx *= factor
+                vy *= factor
+                vz *= factor
+        xx = x[i, 0] + dt * vx
+        xy = x[i, 1] + dt * vy
+        xz = x[i, 2] + dt * vz
+        for p in range(n_planes):
+            nx = plane_normal[p, 0]
+            ny = plane_normal[p, 1]
+            nz = plane_normal[p, 2]
+            dist = -plane_offset[p] + nx * xx + ny * xy + nz * xz
+            if dist < 0.0:
+                xx -= dist * nx
+                xy -= dist * ny
+                xz -= dist * nz
+                vn = nx * vx + ny * vy + nz * vz
+                if vn < 0.0:
+                    vx -= vn * nx
+                    vy -= vn * ny
+                    vz -= vn * nz
+                    vt = math.sqrt(vx * vx + vy * vy + vz * vz)
+                    if vt > 0.0:
+                        keep = max(0.0, vt + plane_friction[p] * vn) / vt
+                        vx *= keep
+                        vy *= keep
+                        vz *= keep
+        x[i, 0] = xx
+        x[i, 1] = xy
+        x[i, 2] = xz
+        v[i, 0] = vx
+        v[i, 1] = vy
+        v[i, 2] = vz
 
 
 @njit(cache=True)
@@ -703,17 +949,72 @@ def vertex_pass(x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity, has_gr
     be 0: no loop). ``gravity (d,)`` is used only when ``has_gravity``; vertices with
     ``inv_mass == 0`` are kinematic (no force, no gravity).
     """
-    for i in range(x.shape[0]):
-        vertex_update(i, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity, has_gravity,
-                dt, table_drag, table_friction, plane_normal, plane_offset, plane_friction)
+    n = x.shape[0]
+    if x.shape[1] == 2:
+        vertex_range_2d(0, n, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                        has_gravity, dt, table_drag, table_friction, plane_normal,
+                        plane_offset, plane_friction)
+    else:
+        vertex_range_3d(0, n, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                        has_gravity, dt, table_drag, table_friction, plane_normal,
+                        plane_offset, plane_friction)
 
 
 @njit(cache=True, parallel=True)
+def _vertex_pass_chunks(threads, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                        has_gravity, dt, table_drag, table_friction, plane_normal,
+                        plane_offset, plane_friction):
+    """The ``prange`` loop of :func:`vertex_pass_parallel`."""
+    n = x.shape[0]
+    nc = n_chunks(n, threads)
+    two = x.shape[1] == 2
+    for c in prange(nc):
+        lo = n * c // nc
+        hi = n * (c + 1) // nc
+        if two:
+            vertex_range_2d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, entry_force,
+                            gravity, has_gravity, dt, table_drag, table_friction,
+                            plane_normal, plane_offset, plane_friction)
+        else:
+            vertex_range_3d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, entry_force,
+                            gravity, has_gravity, dt, table_drag, table_friction,
+                            plane_normal, plane_offset, plane_friction)
+
+
 def vertex_pass_parallel(x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
                          has_gravity, dt, table_drag, table_friction, plane_normal,
                          plane_offset, plane_friction):
-    """:func:`vertex_pass` with the vertex loop in ``prange`` (each vertex only reads
-    the entry forces and writes its own row, so it is race-free and identical)."""
-    for i in prange(x.shape[0]):
-        vertex_update(i, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity, has_gravity,
-                dt, table_drag, table_friction, plane_normal, plane_offset, plane_friction)
+    """:func:`vertex_pass` with the vertices split into one chunk per thread in
+    ``prange`` (each vertex only reads the entry forces and writes its own row, so
+    it is race-free and identical)."""
+    _vertex_pass_chunks(get_num_threads(), x, v, inv_mass, vinc_offsets, vinc, entry_force,
+                        gravity, has_gravity, dt, table_drag, table_friction, plane_normal,
+                        plane_offset, plane_friction)
+
+
+@njit(cache=True)
+def state_summary(x, v, mass, gravity, has_gravity):
+    """``(finite, kinetic, potential, vmax)`` of a state in one pass: whether every
+    position and velocity is finite, ``½ Σ m |v|²``, ``-Σ m g·x`` (0 without
+    gravity) and ``max |v_i|``."""
+    d = x.shape[1]
+    finite = True
+    kin = 0.0
+    pot = 0.0
+    v2max = 0.0
+    for i in range(x.shape[0]):
+        s = 0.0
+        gx = 0.0
+        for a in range(d):
+            xa = x[i, a]
+            va = v[i, a]
+            if not (math.isfinite(xa) and math.isfinite(va)):
+                finite = False
+            s += va * va
+            if has_gravity:
+                gx += xa * gravity[a]
+        kin += mass[i] * s
+        pot += mass[i] * gx
+        if s > v2max:
+            v2max = s
+    return finite, 0.5 * kin, -pot, math.sqrt(v2max)

@@ -10,7 +10,13 @@ stability bound, and hands one whole control step to the fused kernel
 Sub-step (``dt``) of one control step of ``T`` seconds::
 
     ω² = max_i Σ_{e∋i} k_e / m_i            (upper bound of the stiffness spectrum)
-    γ  = damping + table_drag               (largest damping rate of a vertex)
+    γ  = damping · max_i Σ_{e∋i} s_e / m_i + table_drag
+                                            (upper bound of the damping rates; s_e is
+                                             the element's damping weight mass_share,
+                                             so the first term is just ``damping``
+                                             when the masses are lumped from the
+                                             density, but not when the mesh's masses
+                                             were replaced, e.g. the paper's unit ones)
     dt_el = (-γ + sqrt(γ² + 4ω²)) / ω²      (symplectic Euler stable: (ωdt)² + 2γdt < 4;
                                              = 2/ω without damping)
     dt_max = min(safety_factor · dt_el,
@@ -36,18 +42,22 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 from . import contact as _contact_module
 from . import elastic as _elastic_module
 from .contact import circle_contact, manipulator_substep_bound, sphere_contact, surface_triangles
 from .elastic import (
     element_energy,
-    element_forces,
-    element_pass,
+    element_energy_range,
+    element_range_2d,
+    element_range_3d,
+    n_chunks,
     rest_determinants,
-    vertex_pass,
-    vertex_update,
+    state_summary,
+    sum_energy,
+    vertex_range_2d,
+    vertex_range_3d,
 )
 from .mesh import Mesh
 
@@ -192,28 +202,56 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
              entry_force, elem_energy, vinc_offsets, vinc, damping, beta, plastic,
              yield_strain, creep_dt, cap, max_iter, tol, gravity, has_gravity, table_drag,
              table_friction, plane_normal, plane_offset, plane_friction, has_manip, center,
-             mvel, radius, mfriction, surface, force_step, force_sum, energy_limit):
+             mvel, radius, mfriction, surface, force_step, force_sum, energy_limit, mass,
+             rot_scratch):
     """Run ``n_sub`` sub-steps of length ``dt`` (serial); see :class:`World` for the arrays.
 
-    Returns ``(done, energy, contacts)``: ``done < n_sub`` means the elastic energy
-    at the start of sub-step ``done`` was non-finite or above ``energy_limit`` (the
-    caller rolls back). ``force_sum (d,)`` accumulates the per-sub-step force on the
-    manipulator (``force_step`` is its workspace); ``center (d,)`` is moved.
+    Returns ``(done, energy, contacts, end_energy, finite, kinetic, potential, vmax)``:
+    ``done < n_sub`` means the elastic energy at the start of sub-step ``done`` was
+    non-finite or above ``energy_limit`` (the caller rolls back). After a complete
+    step, ``end_energy`` is the elastic energy of the final state (as
+    :func:`~gradelastic_env.elastic.element_energy` with 50 iterations, 1e-13;
+    ``rot`` is not touched by it) and ``finite, kinetic, potential, vmax`` its
+    :func:`~gradelastic_env.elastic.state_summary`. ``force_sum (d,)`` accumulates
+    the per-sub-step force on the manipulator (``force_step`` is its workspace);
+    ``center (d,)`` is moved.
+
+    Every pass is one call of a range kernel of :mod:`gradelastic_env.elastic` over
+    all elements (vertices): no per-item call.
     """
+    two = x.shape[1] == 2
+    n_el = offsets.shape[0] - 1
+    n_v = x.shape[0]
     energy = 0.0
     contacts = 0
     for s in range(n_sub):
-        energy = element_pass(x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                              entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                              creep_dt, cap, max_iter, tol)
+        if two:
+            element_range_2d(0, n_el, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
+                             rot, entry_force, elem_energy, damping, beta, plastic,
+                             yield_strain, creep_dt, cap, s == n_sub - 1)
+        else:
+            element_range_3d(0, n_el, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
+                             rot, entry_force, elem_energy, damping, beta, plastic,
+                             yield_strain, creep_dt, cap, max_iter, tol)
+        energy = sum_energy(elem_energy)
         if not energy <= energy_limit:  # NaN fails this comparison too
-            return s, energy, contacts
-        vertex_pass(x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity, has_gravity, dt,
-                    table_drag, table_friction, plane_normal, plane_offset, plane_friction)
+            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
+        if two:
+            vertex_range_2d(0, n_v, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                            has_gravity, dt, table_drag, table_friction, plane_normal,
+                            plane_offset, plane_friction)
+        else:
+            vertex_range_3d(0, n_v, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
+                            has_gravity, dt, table_drag, table_friction, plane_normal,
+                            plane_offset, plane_friction)
         if has_manip:
             contacts = max(contacts, _manipulator(x, v, inv_mass, surface, center, mvel, radius,
                                                   mfriction, dt, force_step, force_sum))
-    return n_sub, energy, contacts
+    element_energy_range(0, n_el, x, offsets, verts, q, k, rot, rot_scratch, 50, 1e-13,
+                         elem_energy)
+    end_energy = sum_energy(elem_energy)
+    finite, kinetic, potential, vmax = state_summary(x, v, mass, gravity, has_gravity)
+    return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax
 
 
 @njit(cache=True, parallel=True)
@@ -222,37 +260,61 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
                       beta, plastic, yield_strain, creep_dt, cap, max_iter, tol, gravity,
                       has_gravity, table_drag, table_friction, plane_normal, plane_offset,
                       plane_friction, has_manip, center, mvel, radius, mfriction, surface,
-                      force_step, force_sum, energy_limit):
-    """:func:`_advance` with the element and vertex loops in ``prange``.
+                      force_step, force_sum, energy_limit, mass, rot_scratch, threads):
+    """:func:`_advance` with the element and vertex passes split into one chunk per
+    thread (``threads``, from ``numba.get_num_threads()``) in ``prange``.
 
-    The loops are written here rather than by calling ``element_pass_parallel``: a
-    cached function that calls another module's ``parallel=True`` function segfaults
-    when loaded from the cache (numba issue #8578). Race-free as in the elastic
-    module: elements write only their own entries, vertices only their own rows; the
-    energy is summed serially, so results equal the serial path's.
+    The ``prange`` loops are written here rather than by calling
+    ``element_pass_parallel``: a cached function that calls another module's
+    ``parallel=True`` function segfaults when loaded from the cache (numba issue
+    #8578); the chunks call the same serial range kernels as :func:`_advance`.
+    Race-free as in the elastic module: elements write only their own entries,
+    vertices only their own rows; the energy is summed serially, so results equal
+    the serial path's bit for bit.
     """
+    two = x.shape[1] == 2
     n_el = offsets.shape[0] - 1
     n_v = x.shape[0]
+    nc_el = n_chunks(n_el, threads)
+    nc_v = n_chunks(n_v, threads)
     energy = 0.0
     contacts = 0
     for s in range(n_sub):
-        for e in prange(n_el):
-            elem_energy[e] = element_forces(e, x, v, offsets, verts, q, q0, k, mass_share,
-                                            rest_det, rot, entry_force, damping, beta, plastic,
-                                            yield_strain, creep_dt, cap, max_iter, tol)
-        energy = 0.0
-        for e in range(n_el):
-            energy += elem_energy[e]
+        last = s == n_sub - 1
+        for c in prange(nc_el):
+            lo = n_el * c // nc_el
+            hi = n_el * (c + 1) // nc_el
+            if two:
+                element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share,
+                                 rest_det, rot, entry_force, elem_energy, damping, beta,
+                                 plastic, yield_strain, creep_dt, cap, last)
+            else:
+                element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share,
+                                 rest_det, rot, entry_force, elem_energy, damping, beta,
+                                 plastic, yield_strain, creep_dt, cap, max_iter, tol)
+        energy = sum_energy(elem_energy)
         if not energy <= energy_limit:
-            return s, energy, contacts
-        for i in prange(n_v):
-            vertex_update(i, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
-                          has_gravity, dt, table_drag, table_friction, plane_normal,
-                          plane_offset, plane_friction)
+            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
+        for c in prange(nc_v):
+            lo = n_v * c // nc_v
+            hi = n_v * (c + 1) // nc_v
+            if two:
+                vertex_range_2d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, entry_force,
+                                gravity, has_gravity, dt, table_drag, table_friction,
+                                plane_normal, plane_offset, plane_friction)
+            else:
+                vertex_range_3d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, entry_force,
+                                gravity, has_gravity, dt, table_drag, table_friction,
+                                plane_normal, plane_offset, plane_friction)
         if has_manip:
             contacts = max(contacts, _manipulator(x, v, inv_mass, surface, center, mvel, radius,
                                                   mfriction, dt, force_step, force_sum))
-    return n_sub, energy, contacts
+    for c in prange(nc_el):
+        element_energy_range(n_el * c // nc_el, n_el * (c + 1) // nc_el, x, offsets, verts,
+                             q, k, rot, rot_scratch, 50, 1e-13, elem_energy)
+    end_energy = sum_energy(elem_energy)
+    finite, kinetic, potential, vmax = state_summary(x, v, mass, gravity, has_gravity)
+    return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax
 
 
 @njit(cache=True)
@@ -443,6 +505,8 @@ class World:
         self._inv_mass = np.where(mass > 0, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
         counts = np.diff(self._offsets)
         self._mass_share = mesh.density * np.asarray(mesh.element_volume) / counts
+        self._mass_total = float(self._mass.sum())
+        self._gravity_norm = 0.0 if self.gravity is None else float(np.linalg.norm(self.gravity))
         self._q0 = np.array(mesh.element_rest_offsets, dtype=np.float64)
         self._rest_det = rest_determinants(self._offsets, self._q0)
         self._gravity_arr = np.zeros(d) if self.gravity is None else self.gravity.copy()
@@ -466,10 +530,16 @@ class World:
         self._force_step = np.zeros(d)
         self._force_sum = np.zeros(d)
         self._backup: WorldState | None = None
+        # (elastic, kinetic, vmax) of the current state, as the last step's kernel
+        # returned them; None after anything that changes the state from outside.
+        self._summary: tuple[float, float, float] | None = None
+        # Energy budget since the state was last set from outside (see step()).
+        self._budget = math.inf
         self.time = 0.0
         self.reset()
 
         self._omega = self._max_frequency()
+        self._damping_rate = self._max_damping_rate()
         self.dt_max = self._dt_max()
 
     # --- construction helpers ------------------------------------------------------
@@ -484,9 +554,23 @@ class World:
             return 0.0
         return float(np.sqrt(np.max(ksum[free] * self._inv_mass[free])))
 
+    def _max_damping_rate(self) -> float:
+        """``max_i Σ_{e∋i} mass_share_e / m_i`` over free vertices: the element damping's
+        largest rate per unit ``damping`` (Rayleigh bound, as for ω: the rigid-motion
+        projection has norm 1). Exactly 1 when the masses are lumped from the density;
+        with other masses (e.g. unit masses on a gradational mesh, whose coarse
+        elements have a large ``mass_share``) it can be far larger, and a bound that
+        assumed 1 let the damping itself go unstable."""
+        share = np.bincount(self._verts, weights=self._mass_share[self.mesh.entry_element],
+                            minlength=self.mesh.n_vertices)
+        free = self._inv_mass > 0
+        if not free.any():
+            return 0.0
+        return float(np.max(share[free] * self._inv_mass[free]))
+
     def _dt_max(self) -> float:
         w = self._omega
-        gamma = self.damping + self.table_drag
+        gamma = self.damping * self._damping_rate + self.table_drag
         if w > 0.0:
             dt = (-gamma + math.sqrt(gamma * gamma + 4.0 * w * w)) / (w * w)
         elif gamma > 0.0:
@@ -515,6 +599,7 @@ class World:
             self._center[:] = np.asarray(self.manipulator.position, dtype=np.float64)
         self._mvel.fill(0.0)
         self.time = 0.0
+        self._summary = None
 
     def get_state(self) -> WorldState:
         """A copy of everything that evolves (see :class:`WorldState`)."""
@@ -545,6 +630,7 @@ class World:
                 raise ValueError(f"state.{name} must have shape {dst.shape}, got {src.shape}")
             np.copyto(dst, src)
         self.time = float(state.time)
+        self._summary = None
 
     @property
     def positions(self) -> np.ndarray:
@@ -585,6 +671,7 @@ class World:
             if vel.shape != self._v.shape or not np.all(np.isfinite(vel)):
                 raise ValueError(f"velocities must be finite with shape {self._v.shape}")
             np.copyto(self._v, vel)
+        self._summary = None
 
     @property
     def manipulator_position(self) -> np.ndarray:
@@ -642,16 +729,26 @@ class World:
         collapsing every element to its centre + what gravity and the manipulator can
         add: ``M (½ v_max² + |g| (L + v T + |g| T²/2))``). A stable step stays orders
         of magnitude below it; an unstable one grows exponentially past it.
+        :meth:`step` uses the smaller of this and the same scale accumulated since the
+        state was last set from outside (start scale + the additive term of every step
+        since), so a blow-up cannot keep raising its own limit.
         """
-        M = float(self._mass.sum())
         vmax = float(np.sqrt(np.max(np.sum(self._v**2, axis=1)))) if len(self._v) else 0.0
-        if self.manipulator is not None:
-            vmax = max(vmax, self.manipulator.max_speed)
-        g = 0.0 if self.gravity is None else float(np.linalg.norm(self.gravity))
-        T = control_dt
-        scale = (e_elastic + e_kinetic + self._collapse_energy
-                 + M * (0.5 * vmax**2 + g * (self._extent + vmax * T + 0.5 * g * T * T)))
-        return self.energy_blowup * scale
+        return self.energy_blowup * (e_elastic + e_kinetic + self._collapse_energy
+                                     + self._energy_input(control_dt, vmax))
+
+    def _energy_input(self, T: float, vmax: float, body_kinetic: bool = True) -> float:
+        """What gravity and the manipulator can add in ``T`` seconds (the additive part
+        of :meth:`energy_limit`): ``M (½ v_max² + |g| (L + v T + |g| T²/2))``, with
+        ``v`` (and ``v_max``) the larger of the fastest vertex and the manipulator's
+        max speed. ``body_kinetic=False``: ``v_max`` is the manipulator's speed only
+        (for the accumulated budget of :meth:`step`, which must not grow with the
+        body's own speed: that would let a blow-up raise its own limit)."""
+        vm = 0.0 if self.manipulator is None else self.manipulator.max_speed
+        v = max(vmax, vm)
+        vk = v if body_kinetic else vm
+        g = self._gravity_norm
+        return self._mass_total * (0.5 * vk**2 + g * (self._extent + v * T + 0.5 * g * T * T))
 
     # --- stepping ------------------------------------------------------------------
 
@@ -674,33 +771,57 @@ class World:
             np.copyto(b.manipulator_position, self._center)
             np.copyto(b.manipulator_velocity, self._mvel)
             b.time = self.time
-        e0 = self.elastic_energy()
-        k0 = self.kinetic_energy()
-        limit = self.energy_limit(T, e0, k0) if math.isfinite(e0 + k0) else -1.0
-        plastic = self.plasticity is not None
-        p = self.plasticity or Plasticity()
+        summary = self._summary
+        if summary is None:  # the state was set from outside: measure it
+            e0 = self.elastic_energy()
+            k0 = self.kinetic_energy()
+            vmax0 = float(np.sqrt(np.max(np.sum(self._v**2, axis=1)))) if len(self._v) else 0.0
+        else:  # what the last step's kernel measured on this very state
+            e0, k0, vmax0 = summary
+        finite0 = math.isfinite(e0 + k0)
+        # energy_limit() is relative to the energy at the start of this step, so on its
+        # own it lets a slow blow-up (x10 per step, say) raise its own limit step after
+        # step. It is therefore also capped by a budget that only grows additively:
+        # the scale when the state was last set from outside, plus what gravity and the
+        # manipulator can add in each step since.
+        scale = e0 + k0 + self._collapse_energy + self._energy_input(T, vmax0)
+        budget = (scale if summary is None
+                  else min(self._budget + self._energy_input(T, vmax0, False), scale))
+        limit = self.energy_blowup * budget if finite0 else -1.0
+        self._summary = None
+        p = self.plasticity
+        m = self.manipulator
         self._force_sum.fill(0.0)
-        kernel = _advance_parallel if self.parallel else _advance
-        done, energy, contacts = kernel(
+        if self.parallel:
+            kernel = _advance_parallel
+            extra = (get_num_threads(),)
+        else:
+            kernel = _advance
+            extra = ()
+        done, energy, contacts, end_energy, finite, kinetic, potential, vmax = kernel(
             n_sub, dt, self._x, self._v, self._inv_mass, self._offsets,
             self._verts, self._q, self._q0, self._k, self._mass_share, self._rest_det,
             self._rot, self._entry_force, self._elem_energy, self._vinc_offsets, self._vinc,
-            self.damping, self.beta, plastic, float(p.yield_strain), float(p.creep) * dt,
-            float(p.cap), self.rotation_iterations, 1e-10, self._gravity_arr,
+            self.damping, self.beta, p is not None,
+            0.0 if p is None else float(p.yield_strain),
+            0.0 if p is None else float(p.creep) * dt,
+            1.0 if p is None else float(p.cap),
+            self.rotation_iterations, 1e-10, self._gravity_arr,
             self.gravity is not None, self.table_drag, self.table_friction,
             self._plane_normal, self._plane_offset, self._plane_friction,
-            self.manipulator is not None, self._center, self._mvel,
-            0.0 if self.manipulator is None else float(self.manipulator.radius),
-            0.0 if self.manipulator is None else float(self.manipulator.friction),
-            self._surface, self._force_step, self._force_sum, limit,
+            m is not None, self._center, self._mvel,
+            0.0 if m is None else float(m.radius),
+            0.0 if m is None else float(m.friction),
+            self._surface, self._force_step, self._force_sum, limit, self._mass,
+            self._rot_scratch, *extra,
         )
         reason = ""
-        if limit < 0.0:
+        if not finite0:
             reason = "non-finite energy at the start of the step"
         elif done < n_sub:
             reason = ("non-finite elastic energy" if not math.isfinite(energy)
                       else f"elastic energy {energy:.3g} above the bound {limit:.3g}")
-        elif not (np.all(np.isfinite(self._x)) and np.all(np.isfinite(self._v))):
+        elif not finite:
             reason = "non-finite positions or velocities"
         if reason:
             self.set_state(self._backup)
@@ -709,23 +830,24 @@ class World:
                 " the state before this control step was restored",
                 substep=int(done), reason=reason,
             )
-        energy = self.elastic_energy()
-        if not energy <= limit:
+        if not end_energy <= limit:
             self.set_state(self._backup)
-            reason = f"elastic energy {energy:.3g} above the bound {limit:.3g}"
+            reason = f"elastic energy {end_energy:.3g} above the bound {limit:.3g}"
             raise SimulationDiverged(
                 f"simulation diverged at the end of the control step: {reason}; the state"
                 " before this control step was restored", substep=n_sub, reason=reason)
         self.time += T
+        self._summary = (end_energy, kinetic, vmax)
+        self._budget = budget
         return StepResult(
             substeps=n_sub,
             dt=dt,
             time=self.time,
             contact_force=self._force_sum / n_sub,
             contacts=int(contacts),
-            energy=energy,
-            kinetic_energy=self.kinetic_energy(),
-            potential_energy=self.potential_energy(),
+            energy=end_energy,
+            kinetic_energy=kinetic,
+            potential_energy=potential if self.gravity is not None else 0.0,
         )
 
     def __repr__(self) -> str:

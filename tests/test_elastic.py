@@ -391,3 +391,108 @@ def test_vertex_pass_half_plane_and_table_friction():
                    np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     assert v[0, 0] == 0.0
     np.testing.assert_allclose(v[1], np.array([3.0, 4.0]) * (5.0 - 0.1) / 5.0)
+
+
+def ref_vertex_step(x, v, inv_mass, vinc_off, vinc, ef, gravity, dt, drag, mu_table,
+                    normals, offsets, mus):
+    """Per-vertex gather + symplectic Euler + table + half-planes, in NumPy."""
+    x, v = x.copy(), v.copy()
+    for i in range(len(x)):
+        if inv_mass[i] > 0:
+            f = ef[vinc[vinc_off[i]:vinc_off[i + 1]]].sum(axis=0)
+            v[i] += dt * (f * inv_mass[i] + gravity)
+            speed = np.linalg.norm(v[i])
+            factor = 1.0 / (1.0 + dt * drag)
+            if mu_table > 0 and speed > 0:
+                factor *= max(0.0, speed - dt * mu_table) / speed
+            v[i] *= factor
+        x[i] += dt * v[i]
+        for n, off, mu in zip(normals, offsets, mus):
+            dist = n @ x[i] - off
+            if dist < 0:
+                x[i] -= dist * n
+                vn = n @ v[i]
+                if vn < 0:
+                    v[i] -= vn * n
+                    vt = np.linalg.norm(v[i])
+                    if vt > 0:
+                        v[i] *= max(0.0, vt + mu * vn) / vt
+    return x, v
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
+def test_vertex_pass_matches_numpy_reference(mesh, parallel):
+    rng = np.random.default_rng(11)
+    d = mesh.dim
+    x = deformed(mesh, rng, 0.3)
+    v = rng.normal(size=x.shape)
+    inv_mass = 1.0 / np.asarray(mesh.vertex_mass)
+    inv_mass[::7] = 0.0  # some pinned (kinematic) vertices
+    ef = rng.normal(size=(len(mesh.element_vertices), d))
+    gravity = rng.normal(size=d)
+    centre = x.mean(axis=0)
+    normals = rng.normal(size=(3, d))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    offsets = normals @ centre - 2.0  # planes cutting through the body
+    mus = np.array([0.0, 0.3, 2.0])
+    dt = 0.05
+    fn = el.vertex_pass_parallel if parallel else el.vertex_pass
+    for drag, mu_table in ((0.0, 0.0), (0.7, 3.0)):
+        xr, vr = ref_vertex_step(x, v, inv_mass, mesh.vertex_incidence_offsets,
+                                 mesh.vertex_incidence, ef, gravity, dt, drag, mu_table,
+                                 normals, offsets, mus)
+        xk, vk = x.copy(), v.copy()
+        fn(xk, vk, inv_mass, mesh.vertex_incidence_offsets, mesh.vertex_incidence, ef,
+           gravity, True, dt, drag, mu_table, normals, offsets, mus)
+        np.testing.assert_allclose(xk, xr, rtol=0, atol=1e-12 * np.abs(xr).max())
+        np.testing.assert_allclose(vk, vr, rtol=0, atol=1e-12 * np.abs(vr).max())
+        assert not np.allclose(vk, v)  # something happened
+
+
+def test_element_range_writes_only_its_elements_and_store_angle(mesh):
+    rng = np.random.default_rng(12)
+    x = deformed(mesh, rng, 0.3)
+    v = rng.normal(size=x.shape)
+    full, part = Kern(mesh), Kern(mesh)
+    ef_full, _ = full.forces(x, v, damping=1.0, beta=0.4)
+    E = mesh.n_elements
+    lo, hi = E // 3, 2 * E // 3
+    sentinel = 12345.0
+    part.ef[:] = sentinel
+    part.ee[:] = sentinel
+    rot_before = part.rot.copy()
+    args = (x, v, mesh.element_offsets, mesh.element_vertices, part.q, part.q0,
+            mesh.element_stiffness, part.share, part.rest_det, part.rot, part.ef, part.ee,
+            1.0, 0.4, False, 0.0, 0.0, 1.0)
+    if mesh.dim == 2:
+        # without store_angle the forces are the same and θ is left as it was
+        el.element_range_2d(lo, hi, *args, False)
+        np.testing.assert_array_equal(part.rot, rot_before)
+    else:
+        el.element_range_3d(lo, hi, *args, 100, 1e-14)
+    o = mesh.element_offsets
+    inside = slice(o[lo], o[hi])
+    np.testing.assert_allclose(part.ef[inside], ef_full[inside], rtol=0,
+                               atol=1e-12 * np.abs(ef_full).max())
+    np.testing.assert_allclose(part.ee[lo:hi], full.ee[lo:hi], rtol=1e-12)
+    assert np.all(part.ef[:o[lo]] == sentinel) and np.all(part.ef[o[hi]:] == sentinel)
+    assert np.all(part.ee[:lo] == sentinel) and np.all(part.ee[hi:] == sentinel)
+    if mesh.dim == 3:
+        assert np.all(part.rot[:lo] == rot_before[:lo])
+        assert np.all(part.rot[hi:] == rot_before[hi:])
+
+
+def test_degenerate_2d_element_keeps_the_stored_angle():
+    mesh = build_mesh(np.ones((2, 2), dtype=bool), max_level=1)
+    kern = Kern(mesh)
+    kern.rot[0, 0] = 0.3
+    x = np.array(mesh.rest_positions)
+    c = x.mean(axis=0)
+    x[:, 0] = 2 * c[0] - x[:, 0]  # a perfect mirror: A = diag(-a, a), atan2(0, 0)
+    ef, energy = kern.forces(x)
+    assert kern.rot[0, 0] == 0.3
+    # the goals use the kept angle
+    cs, sn = np.cos(0.3), np.sin(0.3)
+    p = x[mesh.element_vertices] - c
+    goal = kern.q @ np.array([[cs, -sn], [sn, cs]]).T
+    np.testing.assert_allclose(ef, mesh.element_stiffness[0] * (goal - p), atol=1e-12)

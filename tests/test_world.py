@@ -450,3 +450,84 @@ def test_energy_blow_up_is_detected():
     with pytest.raises(SimulationDiverged):
         w.step()
     np.testing.assert_array_equal(w.positions, before.positions)
+
+
+def _unit_mass(mesh):
+    """The paper's Table 1 setting: plain per-element k and unit vertex masses, so the
+    damping weights (from the density) no longer sum to the vertex masses."""
+    import dataclasses
+
+    plain = mesh.with_material(stiffness=1e4, stiffness_mode="per_element")
+    return dataclasses.replace(plain, vertex_mass=np.ones(mesh.n_vertices))
+
+
+def test_substep_bound_uses_the_actual_damping_rate():
+    mesh = _unit_mass(build_mesh(make_shape("ball", 2, 64)))
+    damping = 5.0
+    w = World(mesh, damping=damping, control_dt=1 / 30)
+    share = mesh.density * mesh.element_volume / np.diff(mesh.element_offsets)
+    rate = np.bincount(mesh.element_vertices, weights=share[mesh.entry_element]).max()
+    assert rate > 50  # coarse elements: the damping rate per vertex is ≫ damping
+    gamma = damping * rate
+    dt = w.dt_max / w.safety_factor
+    assert (w._omega * dt) ** 2 + 2 * gamma * dt == pytest.approx(4.0)
+    # with density-lumped masses the rate is exactly the damping
+    assert World(ball(2), damping=damping)._damping_rate == pytest.approx(1.0)
+    rng = np.random.default_rng(0)
+    x0 = w.positions + 0.05 * rng.normal(size=w.positions.shape)
+    w.set_positions(x0)
+    e0 = total_energy(w)
+    for _ in range(30):
+        w.step()
+    assert total_energy(w) < e0
+    # The bound that assumed a rate of `damping` made the damping itself unstable:
+    # a blow-up of ~x1000 per control step, which must be caught within a few steps
+    # (the limit must not ratchet up with the energy it is meant to bound).
+    om = w._omega
+    w.dt_max = w.safety_factor * (-damping + np.sqrt(damping**2 + 4 * om**2)) / om**2
+    w.set_positions(x0)
+    with pytest.raises(SimulationDiverged, match="above the bound"):
+        for _ in range(6):
+            w.step()
+    assert np.all(np.isfinite(w.positions)) and np.all(np.isfinite(w.velocities))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_step_result_energies_match_the_world(dim):
+    w = _busy_world(dim)
+    vel = np.zeros(dim)
+    vel[0] = 5.0
+    w.manipulator_velocity = vel
+    for _ in range(3):
+        r = w.step()
+        assert r.energy == w.elastic_energy()
+        assert r.kinetic_energy == pytest.approx(w.kinetic_energy(), rel=1e-12)
+        assert r.potential_energy == pytest.approx(w.potential_energy(), rel=1e-12, abs=1e-12)
+    # a state set from outside is measured afresh
+    w.set_positions(w.positions * 1.01)
+    r = w.step()
+    assert r.energy == w.elastic_energy()
+
+
+def test_serial_and_parallel_agree_on_a_large_3d_mesh():
+    mesh = build_mesh(make_shape("box", 3, 24), max_level=0, stiffness=1000.0)
+    assert mesh.n_elements > 10_000
+    kw = dict(gravity=(0.0, 0.0, -9.81), floor=-0.5, damping=1.0, beta=0.3,
+              plasticity=Plasticity(yield_strain=0.01), control_dt=0.01)
+    rng = np.random.default_rng(4)
+    x0 = np.asarray(mesh.rest_positions) + 0.05 * rng.normal(size=(mesh.n_vertices, 3))
+    v0 = rng.normal(size=x0.shape)
+    worlds = [World(mesh, parallel=p, **kw) for p in (False, True)]
+    results = []
+    for w in worlds:
+        w.set_positions(x0, v0)
+        results.append([w.step() for _ in range(2)])
+    ws, wp = worlds
+    # the same range kernels on every path: identical, not just close
+    np.testing.assert_array_equal(wp.positions, ws.positions)
+    np.testing.assert_array_equal(wp.velocities, ws.velocities)
+    np.testing.assert_array_equal(wp.rotations, ws.rotations)
+    np.testing.assert_array_equal(wp.rest_offsets, ws.rest_offsets)
+    assert not np.array_equal(ws.rest_offsets, mesh.element_rest_offsets)  # plasticity ran
+    for rs, rp in zip(*results):
+        assert rs.energy == rp.energy and rs.substeps == rp.substeps
