@@ -89,11 +89,11 @@ class FrameRenderer:
                 (self.height + self.scale * (ymax - ymin)) / 2 + self.scale * ymin,
             ]
         )
-        self._loops = mesh.surface_loops()
-        self._element_slices = [
-            slice(mesh.element_offsets[e], mesh.element_offsets[e + 1])
-            for e in range(mesh.n_elements)
-        ]
+        # Each loop closed by repeating its first vertex, for a polyline.
+        self._closed_loops = [np.append(loop, loop[0]) for loop in mesh.surface_loops()]
+        offsets = mesh.element_offsets.tolist()
+        self._element_bounds = list(zip(offsets[:-1], offsets[1:]))
+        self._static = None
 
     def to_pixels(self, points: np.ndarray) -> np.ndarray:
         """World coordinates ``(n, 2)`` to pixel coordinates (y down)."""
@@ -122,15 +122,11 @@ class FrameRenderer:
         text: str | None = None,
     ) -> np.ndarray:
         """The frame for vertex positions ``x (V, 2)`` as ``(H, W, 3) uint8``."""
-        img = Image.new("RGB", (self.width, self.height), BACKGROUND)
+        img = self._background(text).copy()
         draw = ImageDraw.Draw(img)
-        xmin, xmax, ymin, ymax = self.bounds
-        corners = self.to_pixels(np.array([[xmin, ymax], [xmax, ymin]]))
-        draw.rectangle([tuple(corners[0]), tuple(corners[1])], fill=ARENA, outline=WALL, width=2)
-
         if target_outline is not None:
             pts = self.to_pixels(target_outline)
-            draw.polygon([tuple(p) for p in pts], outline=GOAL, width=2)
+            draw.polygon(pts.ravel().tolist(), outline=GOAL, width=2)
         if goal is not None:
             c = self.to_pixels(goal)
             r = max(goal_radius * self.scale, 3.0)
@@ -144,16 +140,27 @@ class FrameRenderer:
         colours = ((1.0 - shade) * RELAXED + shade * STRAINED).astype(np.uint8)
         vertices = self.mesh.element_vertices
         edge = tuple(int(v) for v in (0.75 * RELAXED).astype(np.uint8))
-        for e, sl in enumerate(self._element_slices):
-            poly = pixels[vertices[sl]]
-            draw.polygon([tuple(p) for p in poly], fill=tuple(colours[e].tolist()), outline=edge)
-        for loop in self._loops:
-            pts = pixels[loop]
-            draw.line([tuple(p) for p in pts] + [tuple(pts[0])], fill=SURFACE, width=2)
+        flat = pixels[vertices].ravel().tolist()  # x0, y0, x1, y1, ... per entry
+        fills = [tuple(c) for c in colours.tolist()]
+        for e, (start, stop) in enumerate(self._element_bounds):
+            draw.polygon(flat[2 * start : 2 * stop], fill=fills[e], outline=edge)
+        for loop in self._closed_loops:
+            draw.line(pixels[loop].ravel().tolist(), fill=SURFACE, width=2)
 
         c = self.to_pixels(manipulator)
         r = radius * self.scale
         draw.ellipse([c[0] - r, c[1] - r, c[0] + r, c[1] + r], fill=MANIPULATOR, outline=WALL)
-        if text:
-            draw.text((6, 4), text, fill=(20, 20, 20))
         return np.asarray(img, dtype=np.uint8)
+
+    def _background(self, text: str | None) -> Image.Image:
+        """The arena, walls and caption: static, so drawn once per caption."""
+        if self._static is None or self._static[0] != text:
+            img = Image.new("RGB", (self.width, self.height), BACKGROUND)
+            draw = ImageDraw.Draw(img)
+            xmin, xmax, ymin, ymax = self.bounds
+            corners = self.to_pixels(np.array([[xmin, ymax], [xmax, ymin]]))
+            draw.rectangle([tuple(corners[0]), tuple(corners[1])], fill=ARENA, outline=WALL, width=2)
+            if text:
+                draw.text((6, 4), text, fill=(20, 20, 20))
+            self._static = (text, img)
+        return self._static[1]
