@@ -1,0 +1,431 @@
+"""Stability sweep (``gradelastic bench stability [--json]``; DESIGN.md §3, §7, issue 6).
+
+Every case runs the real :class:`~gradelastic_env.world.World` (or a registered
+environment) and records: ``finite`` (no non-finite value and no
+:class:`~gradelastic_env.world.SimulationDiverged` throughout), ``max_energy_rel``
+(largest elastic + kinetic energy over the run divided by ``energy_ref``: the start's
+elastic + kinetic energy for a deformed start, ``½ M v²`` of the body at the
+manipulator's top speed when the manipulator injects the energy), ``substeps`` (per
+control step), ``recovery_time`` (the time after which the shape stays within 1% of the
+rest shape: RMS vertex distance to the best rigid fit of the rest shape, over the body
+size; ``None`` where recovery does not apply) and ``passed``.
+
+Groups (2D ball 16 voxels across unless stated, body size 1, density 1, the default
+gradational mesh):
+
+* ``stiffness`` — ``E`` from 1e-2 to 1e6 (8 decades), squashed to half height; damping
+  scaled with the wave speed (``γ = 4 sqrt(E)`` 1/s), so the recovery time scales as
+  ``1/sqrt(E)`` and only the sub-step count grows; also a 3D ball (8 across) at 1e6;
+* ``control_dt`` — 1/240 … 1/10 s at ``E = 4`` (the environments' material);
+* ``manipulator`` — a circle of radius 0.15 sweeps along +x through the body's place
+  at 1 … 50 body lengths per second on a table (friction 1, drag 1/s), or pins it
+  against a wall at 50; then it is lifted off and the body must recover. Run on a
+  body whose shear-wave speed is 50 body lengths/s (``E = 1e4``) and on the
+  environments' soft material (``E = 4``: 1 body length/s). A case also fails when
+  the circle's centre is ever inside the body's outline (``penetrated_steps``);
+* ``start`` — mirrored (inside out), squashed flat (zero height) and randomly
+  scrambled starts, 2D and 3D (ball 8 across; the scrambled 3D start also at full
+  resolution and on a ball 16 across);
+* ``extreme`` — ``E = 1e6`` with ``control_dt = 1/10`` and a 50 body lengths/s
+  manipulator together (free and pinned);
+* ``env`` — random-action rollouts of every registered id (10⁵ steps, ``quick``: 2000;
+  energy and penetration checked every 10 steps), and of ``Push-v0`` with the
+  manipulator at 50 body lengths per second (10⁴ steps).
+
+``recovery_time`` is counted from the start of the case (for the manipulator cases
+only states after the lift-off count). Pass criteria: finite throughout;
+``max_energy_rel <= 1.05`` for passive relaxation (no energy input: symplectic Euler
+may overshoot slightly, damping only removes energy), ``<= 10`` when a kinematic
+manipulator injects energy; recovery (where it applies) before the case's time limit;
+no penetration of the manipulator.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from .mesh import build_mesh
+from .voxels import make_shape
+from .world import HalfPlane, Manipulator, SimulationDiverged, World
+
+__all__ = ["run_stability", "shape_deviation", "relax_case", "sweep_case", "env_case", "main"]
+
+RECOVERY_TOL = 0.01
+PASSIVE_ENERGY_BOUND = 1.05
+ACTIVE_ENERGY_BOUND = 10.0
+
+
+def _rigid_residual(x: np.ndarray, X: np.ndarray) -> np.ndarray:
+    xc = x - x.mean(axis=0)
+    Xc = X - X.mean(axis=0)
+    u, _, vt = np.linalg.svd(Xc.T @ xc)
+    sign = np.ones(x.shape[1])
+    sign[-1] = np.sign(np.linalg.det(u @ vt)) or 1.0
+    return xc - Xc @ ((u * sign) @ vt)
+
+
+def shape_deviation(x: np.ndarray, X: np.ndarray, body: float) -> float:
+    """RMS distance of ``x`` to the best proper rigid fit of ``X``, over ``body``."""
+    r = _rigid_residual(np.asarray(x), np.asarray(X))
+    return float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) / body
+
+
+def centre_inside(x: np.ndarray, surface_edges: np.ndarray, point) -> bool:
+    """2D: whether ``point`` lies inside the body outlined by the directed surface
+    edges (crossing number, so self-intersecting outlines count by parity)."""
+    a = x[surface_edges[:, 0]]
+    b = x[surface_edges[:, 1]]
+    px, py = float(point[0]), float(point[1])
+    cross = (a[:, 1] > py) != (b[:, 1] > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.count_nonzero(cross & (xs > px)) % 2)
+
+
+def _ball(dim: int, size: int, stiffness: float):
+    return build_mesh(make_shape("ball", dim, size), voxel_size=1.0 / size, stiffness=stiffness)
+
+
+def _start(kind: str, X: np.ndarray, seed: int = 0) -> np.ndarray:
+    """A deformed start of the rest positions ``X``."""
+    c = X.mean(axis=0)
+    x = X.copy()
+    if kind == "squashed":  # half height
+        x[:, -1] = c[-1] + 0.5 * (X[:, -1] - c[-1])
+    elif kind == "flat":  # zero height: every element collapsed onto a line / plane
+        x[:, -1] = c[-1]
+    elif kind == "mirrored":  # inside out: every element inverted
+        x[:, 0] = c[0] - (X[:, 0] - c[0])
+    elif kind == "scrambled":  # every vertex anywhere in the bounding box
+        rng = np.random.default_rng(seed)
+        lo, hi = X.min(axis=0), X.max(axis=0)
+        x = rng.uniform(lo, hi, size=X.shape)
+    else:
+        raise ValueError(kind)
+    return x
+
+
+def _result(name, group, finite, energy_rel, bound, substeps, recovery, applies, dev, sim_time,
+            wall, steps, note="", **extra) -> dict:
+    recovered = (recovery is not None) if applies else None
+    passed = bool(finite and energy_rel <= bound and (recovered or not applies))
+    return {
+        "name": name,
+        "group": group,
+        "passed": passed,
+        "finite": bool(finite),
+        "max_energy_rel": float(energy_rel),
+        "energy_bound": float(bound),
+        "substeps": int(substeps),
+        "recovery_time": None if recovery is None else float(recovery),
+        "recovered": recovered,
+        "final_deviation": None if dev is None else float(dev),
+        "steps": int(steps),
+        "simulated_seconds": float(sim_time),
+        "wall_seconds": float(wall),
+        "note": note,
+        **extra,
+    }
+
+
+def _run_world(world: World, X, body, max_time, control_dt, energy_ref, drive=None,
+               confirm=0.5, settle_from=0.0):
+    """Step ``world`` up to ``max_time``; stop once the shape has stayed within 1% for
+    ``confirm`` of the elapsed time (at least 10 steps) after ``settle_from``.
+    Returns ``(finite, max_energy_rel, substeps, recovery_time, final_dev, t, steps, note)``."""
+    t = 0.0
+    steps = 0
+    e_max = world.elastic_energy() + world.kinetic_energy()
+    recovery = None
+    substeps = 0
+    dev = shape_deviation(world.positions, X, body)
+    finite, note = True, ""
+    edges = np.asarray(world.mesh.surface_edges)
+    inside = []
+    while t < max_time - 1e-12:
+        if drive is not None:
+            drive(world, t)
+        try:
+            r = world.step(control_dt)
+        except SimulationDiverged as exc:
+            finite, note = False, f"SimulationDiverged at t={t:.4g}: {exc}"
+            break
+        steps += 1
+        t = r.time
+        substeps = max(substeps, r.substeps)
+        e = r.energy + r.kinetic_energy
+        if not (math.isfinite(e) and np.all(np.isfinite(world.positions))):
+            finite, note = False, f"non-finite state at t={t:.4g}"
+            break
+        e_max = max(e_max, e)
+        if world.manipulator is not None and world.dim == 2 and centre_inside(
+                world.positions, edges, world.manipulator_position):
+            inside.append(t)
+        dev = shape_deviation(world.positions, X, body)
+        if dev <= RECOVERY_TOL and t >= settle_from:
+            if recovery is None:
+                recovery = t
+            if t - recovery >= max(confirm * recovery, 10 * control_dt):
+                break
+        else:
+            recovery = None
+    if inside:
+        note = (note + "; " if note else "") + (
+            f"manipulator centre inside the body's outline at {len(inside)} control steps "
+            f"(first t={inside[0]:.3g}, last t={inside[-1]:.3g})")
+    return finite, e_max / energy_ref, substeps, recovery, dev, t, steps, note, len(inside)
+
+
+def relax_case(name: str, group: str, *, dim: int = 2, size: int = 16, stiffness: float = 4.0,
+               start: str = "squashed", control_dt: float = 1.0 / 30.0, damping: float | None = None,
+               max_time: float | None = None, seed: int = 0, max_level: int | None = None) -> dict:
+    """A free body (no gravity) released from a deformed start: it must stay finite,
+    never gain energy and recover its rest shape."""
+    mesh = build_mesh(make_shape("ball", dim, size), voxel_size=1.0 / size, stiffness=stiffness,
+                      max_level=max_level)
+    X = np.asarray(mesh.rest_positions)
+    body = float(np.max(np.ptp(X, axis=0)))
+    c = math.sqrt(stiffness / (2 * dim))  # shear-wave speed sqrt(μ/ρ)
+    gamma = 4.0 * math.sqrt(stiffness) if damping is None else damping
+    max_time = (150.0 / c if max_time is None else max_time)
+    world = World(mesh, damping=gamma, control_dt=control_dt)
+    world.set_positions(_start(start, X, seed))
+    e0 = world.elastic_energy() + world.kinetic_energy()
+    wall = time.perf_counter()
+    out = _run_world(world, X, body, max_time, control_dt, e0)
+    wall = time.perf_counter() - wall
+    finite, erel, sub, rec, dev, t, steps, note, _ = out
+    return _result(name, group, finite, erel, PASSIVE_ENERGY_BOUND, sub, rec, True, dev, t, wall,
+                   steps, note, dim=dim, stiffness=stiffness, control_dt=control_dt,
+                   damping=gamma, start=start, seed=seed, max_level=max_level,
+                   elements=mesh.n_elements,
+                   vertices=mesh.n_vertices)
+
+
+def sweep_case(name: str, group: str, *, speed: float, stiffness: float = 4.0,
+               control_dt: float = 1.0 / 30.0, wall: bool = False, size: int = 16,
+               max_time: float | None = None, table_friction: float = 1.0,
+               table_drag: float = 1.0) -> dict:
+    """A circle of radius 0.15 moves at ``speed`` body lengths/s along +x through the
+    body's place (table friction and drag, no gravity). ``wall``: a wall just behind
+    the body, and the circle stops touching it, pinning the body as the environments'
+    arena can. The circle stops after its travel; the body must recover its shape."""
+    mesh = _ball(2, size, stiffness)
+    X = np.asarray(mesh.rest_positions)
+    body = float(np.max(np.ptp(X, axis=0)))
+    c = X.mean(axis=0)
+    radius = 0.15
+    x_start = c[0] - 0.5 - radius - 0.05
+    walls = ()
+    if wall:
+        x_wall = c[0] + 0.5 + 0.05
+        walls = (HalfPlane((-1.0, 0.0), -x_wall, 0.3),)
+        x_stop = x_wall - radius
+    else:
+        x_stop = c[0] + 1.0
+    manip = Manipulator(radius=radius, position=(x_start, c[1]), max_speed=speed, friction=0.3)
+    gamma = 4.0 * math.sqrt(stiffness)
+    world = World(mesh, damping=gamma, table_friction=table_friction, table_drag=table_drag,
+                  walls=walls,
+                  manipulator=manip, control_dt=control_dt)
+    travel = (x_stop - x_start) / speed
+    retreat_at = travel + 0.2
+
+    def drive(w, t):
+        if t < retreat_at:
+            p = w.manipulator_position
+            step = min(speed * control_dt, max(x_stop - p[0], 0.0))
+            w.manipulator_velocity = (step / control_dt, 0.0)
+        else:  # lifted off the table: the body relaxes on its own
+            w.manipulator_velocity = (0.0, 0.0)
+            w.manipulator_position = (c[0] - 100.0, c[1])
+
+    cw = math.sqrt(stiffness / 4.0)
+    max_time = (retreat_at + max(120.0 / cw, 2.0)) if max_time is None else max_time
+    mass = float(np.sum(mesh.vertex_mass))
+    e_ref = 0.5 * mass * speed**2
+    wall_t = time.perf_counter()
+    out = _run_world(world, X, body, max_time, control_dt, e_ref, drive=drive,
+                     settle_from=retreat_at)
+    wall_t = time.perf_counter() - wall_t
+    finite, erel, sub, rec, dev, t, steps, note, inside = out
+    res = _result(name, group, finite, erel, ACTIVE_ENERGY_BOUND, sub, rec, True, dev, t,
+                  wall_t, steps, note, penetrated_steps=inside, dim=2, stiffness=stiffness,
+                  control_dt=control_dt, manipulator_speed=speed, pinned=wall,
+                  table_friction=table_friction, elements=mesh.n_elements,
+                  vertices=mesh.n_vertices)
+    res["passed"] = bool(res["passed"] and inside == 0)
+    return res
+
+
+def env_case(env_id: str, steps: int, seed: int = 0, energy_every: int = 10, **kwargs) -> dict:
+    """Random actions for ``steps`` env steps (reset on episode end)."""
+    import gymnasium as gym
+
+    import gradelastic_env  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id, **kwargs)
+    base = env.unwrapped
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    space = env.observation_space
+    mass = float(np.sum(base.mesh.vertex_mass))
+    speed = float(base.config["manipulator_speed"])
+    body = float(base.config["body_diameter"])
+    e_ref = 0.5 * mass * speed**2
+    e_max = 0.0
+    finite, note = True, ""
+    substeps = int(info["substeps"])
+    diverged = 0
+    episodes = 1
+    edges = np.asarray(base.mesh.surface_edges)
+    inside = 0
+    first_inside = None
+    start = time.perf_counter()
+    for k in range(steps):
+        action = rng.uniform(-1.0, 1.0, 2).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        if info["diverged"]:
+            diverged += 1
+            finite = False
+            note = note or f"diverged at step {k} (episode {episodes})"
+        if not (np.all(np.isfinite(obs)) and space.contains(obs) and math.isfinite(reward)):
+            finite = False
+            note = note or f"bad observation or reward at step {k}"
+        if k % energy_every == 0:
+            w = base.world
+            e = w.elastic_energy() + w.kinetic_energy()
+            if not math.isfinite(e):
+                finite = False
+            e_max = max(e_max, e)
+            if centre_inside(w.positions, edges, w.manipulator_position):
+                inside += 1
+                first_inside = k if first_inside is None else first_inside
+        if terminated or truncated:
+            obs, info = env.reset()
+            episodes += 1
+    wall = time.perf_counter() - start
+    env.close()
+    name = f"{env_id} random actions" + (f" {kwargs}" if kwargs else "")
+    if inside:
+        note = (note + "; " if note else "") + (
+            f"manipulator centre inside the body's outline at {inside} of "
+            f"{(steps + energy_every - 1) // energy_every} checks (first at step {first_inside})")
+    out = _result(name, "env", finite, e_max / e_ref, ACTIVE_ENERGY_BOUND, substeps, None,
+                  False, None, steps * float(base.config["control_dt"]), wall, steps,
+                  note, episodes=episodes, diverged_steps=diverged, inside_checks=inside,
+                  manipulator_speed_body_lengths=speed / body,
+                  steps_per_second=steps / wall)
+    out["passed"] = bool(out["passed"] and inside == 0)
+    return out
+
+
+def _cases(quick: bool):
+    """``(label, callable)`` for every case of the sweep."""
+    cases = []
+    for E in (1e-2, 1e-1, 1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6):
+        cases.append((f"stiffness E={E:g} squashed", lambda E=E: relax_case(
+            f"stiffness E={E:g} squashed", "stiffness", stiffness=E)))
+    cases.append(("stiffness 3D E=1e6 squashed", lambda: relax_case(
+        "stiffness 3D E=1e6 squashed", "stiffness", dim=3, size=8, stiffness=1e6)))
+    for n in (240, 120, 60, 30, 20, 10):
+        cases.append((f"control_dt=1/{n}", lambda n=n: relax_case(
+            f"control_dt=1/{n} squashed", "control_dt", control_dt=1.0 / n)))
+    # Stiff enough that the shear-wave speed is 50 body lengths/s (E = 1e4): the circle
+    # knocks the body away; and the environments' soft material (E = 4, wave speed 1
+    # body length/s) at the slowest and fastest speeds.
+    for E in (1e4, 4.0):
+        speeds = (1.0, 5.0, 20.0, 50.0) if E > 4.0 else (1.0, 50.0)
+        for v in speeds:
+            cases.append((f"manipulator {v:g} E={E:g}", lambda v=v, E=E: sweep_case(
+                f"manipulator {v:g} body lengths/s, E={E:g}", "manipulator", speed=v,
+                stiffness=E)))
+        cases.append((f"manipulator pin 50 E={E:g}", lambda E=E: sweep_case(
+            f"manipulator 50 body lengths/s pinning against a wall, E={E:g}", "manipulator",
+            speed=50.0, wall=True, stiffness=E)))
+    for dim, size in ((2, 16), (3, 8)):
+        for start in ("mirrored", "flat", "scrambled"):
+            cases.append((f"{dim}D {start}", lambda dim=dim, size=size, start=start: relax_case(
+                f"{dim}D {start} start", "start", dim=dim, size=size, start=start)))
+    cases.append(("3D scrambled full-res", lambda: relax_case(
+        "3D scrambled start, full resolution (max_level=0)", "start", dim=3, size=8,
+        start="scrambled", max_level=0)))
+    cases.append(("3D scrambled 16", lambda: relax_case(
+        "3D scrambled start, ball 16 across", "start", dim=3, size=16, start="scrambled")))
+    cases.append(("extreme", lambda: sweep_case(
+        "E=1e6, control_dt=1/10, manipulator 50 body lengths/s", "extreme", speed=50.0,
+        stiffness=1e6, control_dt=0.1)))
+    cases.append(("extreme pinned", lambda: sweep_case(
+        "E=1e6, control_dt=1/10, manipulator 50 body lengths/s, pinned", "extreme", speed=50.0,
+        stiffness=1e6, control_dt=0.1, wall=True)))
+    import gradelastic_env
+
+    n_steps = 2000 if quick else 100_000
+    for env_id in gradelastic_env.ENV_IDS:
+        cases.append((env_id, lambda env_id=env_id: env_case(env_id, n_steps)))
+    cases.append(("push fast", lambda: env_case(
+        "GradElastic/Push-v0", n_steps // 10, manipulator_speed=20.0)))
+    return cases
+
+
+def run_stability(quick: bool = False, log: Callable = print) -> dict:
+    """Run the sweep; returns ``{"cases": [...]}`` (see the module docstring)."""
+    results = []
+    start = time.perf_counter()
+    for _label, fn in _cases(quick):
+        r = fn()
+        results.append(r)
+        rec = "-" if r["recovery_time"] is None else f"{r['recovery_time']:.3g}s"
+        log(f"{'PASS' if r['passed'] else 'FAIL'}  {r['name']:60s} finite={r['finite']} "
+            f"E/E0={r['max_energy_rel']:.3g} substeps={r['substeps']} recovery={rec} "
+            f"({r['wall_seconds']:.1f}s){'  ' + r['note'] if r['note'] else ''}")
+    log(f"{sum(r['passed'] for r in results)}/{len(results)} passed "
+        f"in {time.perf_counter() - start:.0f} s")
+    return {"cases": results}
+
+
+def markdown(result: dict) -> str:
+    cols = ("name", "passed", "finite", "max_energy_rel", "substeps", "recovery_time",
+            "final_deviation", "simulated_seconds")
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in result["cases"]:
+        cells = []
+        for c in cols:
+            v = r[c]
+            if isinstance(v, bool):
+                v = "yes" if v else "**no**"
+            elif isinstance(v, float):
+                v = f"{v:.3g}"
+            elif v is None:
+                v = "-"
+            cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:  # pragma: no cover - convenience entry point
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(description="stability sweep")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--md", default=None, help="also write a markdown table here")
+    a = p.parse_args(argv)
+    log = (lambda *x, **k: print(*x, file=sys.stderr, **k)) if a.json else print
+    result = run_stability(a.quick, log)
+    if a.md:
+        with open(a.md, "w") as f:
+            f.write(markdown(result) + "\n")
+    if a.json:
+        print(json.dumps(result))
+    return 0 if all(r["passed"] for r in result["cases"]) else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
