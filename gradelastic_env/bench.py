@@ -98,15 +98,21 @@ def seconds_per_sim_second(mesh: Mesh, parallel: bool) -> tuple[float, int]:
     return elapsed / (steps / 30.0), n_sub
 
 
-def largest_realtime_ball(dim: int, reference: bool, parallel: bool, sizes) -> dict:
-    """Grow the ball until a simulated second costs more than a wall second."""
+def largest_realtime_ball(dim: int, reference: bool, threads: int, sizes) -> dict:
+    """Grow the ball until a simulated second costs more than a wall second, on the
+    faster of the serial and (with several threads) the parallel path."""
     best = None
     for size in sizes:
         grid = make_shape("ball", dim, size)
-        mesh = build_mesh(grid, max_level=0 if reference else None)
-        ratio, n_sub = seconds_per_sim_second(paper_mesh(mesh), parallel)
+        mesh = paper_mesh(build_mesh(grid, max_level=0 if reference else None))
+        ratio, n_sub = seconds_per_sim_second(mesh, False)
+        path = "serial"
+        if threads > 1:
+            ratio_par, _ = seconds_per_sim_second(mesh, True)
+            if ratio_par < ratio:
+                ratio, path = ratio_par, "parallel"
         row = {"size": size, "elements": mesh.n_elements, "vertices": mesh.n_vertices,
-               "seconds_per_sim_second": ratio, "substeps_per_second": n_sub * 30}
+               "seconds_per_sim_second": ratio, "substeps_per_second": n_sub * 30, "path": path}
         if ratio > 1.0:
             return {"realtime": best, "first_too_slow": row}
         best = row
@@ -171,8 +177,8 @@ def run_perf(quick: bool = False, log=print) -> dict:
         key = f"{dim}d"
         sizes = REALTIME_SIZES[dim][: 4 if quick else None]
         ref_sizes = REALTIME_REFERENCE_SIZES[dim][: 4 if quick else None]
-        grad = largest_realtime_ball(dim, False, threads > 1, sizes)
-        ref = largest_realtime_ball(dim, True, threads > 1, ref_sizes)
+        grad = largest_realtime_ball(dim, False, threads, sizes)
+        ref = largest_realtime_ball(dim, True, threads, ref_sizes)
         out["realtime_elements"][key] = grad["realtime"]["elements"] if grad["realtime"] else 0
         out["realtime_elements_reference"][key] = ref["realtime"]["elements"] if ref["realtime"] else 0
         out["realtime_detail"][key] = {"gradational": grad, "reference": ref}
@@ -182,7 +188,7 @@ def run_perf(quick: bool = False, log=print) -> dict:
             if rt:
                 log(f"{key} real time, {label:<11}: ball {rt['size']:>4} = {rt['elements']:>7} "
                     f"elements, {rt['vertices']:>7} vertices, {rt['substeps_per_second']} sub-steps/s, "
-                    f"{rt['seconds_per_sim_second']:.2f} s per simulated s{more}")
+                    f"{rt['seconds_per_sim_second']:.2f} s per simulated s ({rt['path']}){more}")
     return out
 
 

@@ -160,7 +160,7 @@ def test_shape_iou_is_one_on_its_own_outline_and_success_terminates():
     assert outline_iou(loops, loops[0], base._iou_half) == pytest.approx(1.0)
     assert 0.3 < base.iou() < base.config["success_threshold"]  # the disk is not the target yet
     # make the target the body's current outline: the next step succeeds
-    base._target = loops[0].copy()
+    base.set_target(loops[0].copy())
     obs, reward, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
     assert info["iou"] > 0.95 and terminated and info["is_success"]
     assert info["reward_success"] == base.success_bonus

@@ -67,14 +67,16 @@ def _raster(loops: list[np.ndarray], centre: np.ndarray, half: float) -> np.ndar
     return acc
 
 
+def raster_iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 0.0
+
+
 def outline_iou(loops: list[np.ndarray], target: np.ndarray, half: float) -> float:
     """Intersection over union of the region inside ``loops`` and inside the
     ``target`` outline, both rastered around the target's centre (its origin)."""
     centre = np.zeros(2)
-    a = _raster(loops, centre, half)
-    b = _raster([target], centre, half)
-    union = np.count_nonzero(a | b)
-    return float(np.count_nonzero(a & b) / union) if union else 0.0
+    return raster_iou(_raster(loops, centre, half), _raster([target], centre, half))
 
 
 class ShapeEnv(TabletopEnv):
@@ -167,19 +169,25 @@ class ShapeEnv(TabletopEnv):
         rng = self.np_random
         self.target_kind = TARGETS[int(rng.integers(len(TARGETS)))]
         angle = float(rng.uniform(0.0, np.pi))
-        self._target = target_outline(self.target_kind, self._rest_area(), angle)
-        self._target_points = resample_closed(self._target, OUTLINE_POINTS)
-        self._iou_half = 0.75 * float(np.ptp(self._target, axis=0).max()) + 0.05
+        self.set_target(target_outline(self.target_kind, self._rest_area(), angle))
         body = rng.uniform(-0.1, 0.1, size=2) * self._half
         self._place(body, self._sample_manipulator_start(body))
         self._iou = self.iou()
+
+    def set_target(self, outline: np.ndarray) -> None:
+        """Make ``outline`` (closed, ``(n, 2)``, around the origin) the target."""
+        self._target = np.asarray(outline, dtype=np.float64)
+        self._target_points = resample_closed(self._target, OUTLINE_POINTS)
+        self._iou_half = 0.75 * float(np.ptp(self._target, axis=0).max()) + 0.05
+        # The target sits on the body's centre: its raster is fixed until it changes.
+        self._target_raster = _raster([self._target], np.zeros(2), self._iou_half)
 
     def iou(self) -> float:
         """IoU of the body's outline with the target centred on the body."""
         x = self.world.positions
         centre = self.body_centre()
         loops = [x[loop] - centre for loop in self._loops]
-        return outline_iou(loops, self._target, self._iou_half)
+        return raster_iou(_raster(loops, np.zeros(2), self._iou_half), self._target_raster)
 
     def _goal_observation(self) -> np.ndarray:
         return ((self._target_points + self.body_centre()) / self._half).ravel()
