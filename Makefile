@@ -27,9 +27,16 @@ $(NUMBA_STAMP): $(PACKAGE_SOURCES)
 test: $(STAMP) $(NUMBA_STAMP)
 	$(PY) -m pytest -q
 
+# The main job: the paper's reduced sphere, then PPO on Push-v0 (about 5 minutes on
+# 2 cores), evaluated against the random policy on the same 100 episodes.
+DEMO_RUN := runs/demo_push
 demo: $(STAMP) $(NUMBA_STAMP)
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 3 --size 10
-	$(VENV)/bin/gradelastic mesh --shape ball --dim 2 --size 32 --png mesh_ball2d.png
+	$(VENV)/bin/gradelastic mesh --shape ball --dim 2 --size 32 --png $(DEMO_RUN)_mesh.png
+	rm -rf $(DEMO_RUN)
+	$(PY) -m agents.train --config configs/agents/push_ppo.yaml --total-timesteps 800000 --run-name demo_push
+	$(PY) -m agents.evaluate $(DEMO_RUN) --episodes 100 --policy random
+	$(PY) -m agents.evaluate $(DEMO_RUN) --episodes 100 --deterministic --video
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -1,0 +1,254 @@
+"""Train an SB3 agent on a GradElastic environment.
+
+    python -m agents.train --config configs/agents/push_ppo.yaml [key=value ...]
+        [--total-timesteps N] [--seed N] [--runs-dir runs] [--no-progress]
+
+Top to bottom: read the YAML config and the overrides (``n_envs=4``,
+``env_kwargs.element_budget=40``, ``policy_kwargs.net_arch=[64,64]``), validate
+them, fix the element budget (given, or from ``target_step_ms`` by measuring this
+machine), probe the env's speed, build the vectorised and normalised training
+env and an evaluation env, train with checkpoints, an evaluation callback (best
+model), TensorBoard logs and a progress bar, then save the model, the
+VecNormalize statistics, a summary and the learning-curve plot into
+
+    runs/<env>__<config>__<seed>__<time>/
+
+Ctrl-C stops training and saves the model first. Config mistakes exit with
+status 2 and a message naming the key and the allowed values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .config import (
+    ConfigError,
+    algorithm_kwargs,
+    apply_overrides,
+    load_config,
+    policy_kwargs,
+    validate_config,
+)
+
+__all__ = ["main", "train", "resolve"]
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", required=True, help="YAML file under configs/agents/")
+    p.add_argument("overrides", nargs="*", help="key=value overrides (values are YAML)")
+    p.add_argument("--total-timesteps", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--runs-dir", default="runs", help="parent folder of the run folder")
+    p.add_argument("--run-name", default=None, help="run folder name (default: generated)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
+    return p.parse_args(argv)
+
+
+def resolve(config_path: str, overrides: list[str], total_timesteps=None, seed=None,
+            log=print) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Validated config with the element budget fixed, and the env's probe results."""
+    from .common import budget_for_step_time, probe_env
+
+    raw = apply_overrides(load_config(config_path), overrides)
+    if total_timesteps is not None:
+        raw["total_timesteps"] = total_timesteps
+    if seed is not None:
+        raw["seed"] = seed
+    cfg = validate_config(raw)
+    env_info: dict[str, Any] = {}
+    if cfg["target_step_ms"] is not None:
+        budget, detail = budget_for_step_time(cfg["env"], cfg["env_kwargs"], cfg["target_step_ms"],
+                                              log=log)
+        cfg["env_kwargs"]["element_budget"] = budget
+        env_info["budget_from_target"] = detail
+    env_info.update(probe_env(cfg["env"], cfg["env_kwargs"]))
+    env_info["budget"] = cfg["env_kwargs"].get("element_budget")
+    return cfg, env_info
+
+
+def _make_vec(cfg, n_envs, seed, monitor_dir=None, training=True):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    from .common import make_env
+
+    vec_cls = SubprocVecEnv if (cfg["vec_env"] == "SubprocVecEnv" and n_envs > 1) else DummyVecEnv
+    venv = make_vec_env(
+        functools.partial(make_env, cfg["env"], wrappers=tuple(cfg["wrappers"])),
+        n_envs=n_envs,
+        seed=seed,
+        env_kwargs=cfg["env_kwargs"],
+        monitor_dir=str(monitor_dir) if monitor_dir else None,
+        monitor_kwargs={"info_keywords": ("is_success",)},
+        vec_env_cls=vec_cls,
+    )
+    norm = cfg["normalize"]
+    if norm:
+        kw = dict(norm) if isinstance(norm, dict) else {}
+        kw.setdefault("gamma", cfg.get("gamma", 0.99))
+        if not training:
+            kw.update(training=False, norm_reward=False)
+        venv = VecNormalize(venv, **kw)
+    return venv
+
+
+def _tensorboard_dir(run_dir: Path, log=print):
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        log("tensorboard is not installed: no TensorBoard logs (pip install tensorboard)")
+        return None
+    return str(run_dir / "tb")
+
+
+def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress: bool = True,
+          verbose: int = 0, log=print) -> dict[str, Any]:
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .config import _algorithms
+
+    torch.set_num_threads(cfg["torch_threads"])
+    set_random_seed(cfg["seed"])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    (run_dir / "env_info.json").write_text(json.dumps(env_info, indent=2))
+
+    venv = _make_vec(cfg, cfg["n_envs"], cfg["seed"], monitor_dir=run_dir / "monitor")
+    callbacks = []
+    eval_env = None
+    n = cfg["n_envs"]
+    if cfg["checkpoint_freq"] > 0:
+        callbacks.append(CheckpointCallback(
+            save_freq=max(cfg["checkpoint_freq"] // n, 1),
+            save_path=str(run_dir / "checkpoints"),
+            name_prefix="model",
+            save_vecnormalize=True,
+        ))
+    if cfg["eval_freq"] > 0:
+        eval_env = _make_vec(cfg, 1, cfg["seed"] + 10_000, monitor_dir=None, training=False)
+        callbacks.append(EvalCallback(
+            eval_env,
+            n_eval_episodes=cfg["eval_episodes"],
+            eval_freq=max(cfg["eval_freq"] // n, 1),
+            best_model_save_path=str(run_dir / "best"),
+            log_path=str(run_dir / "eval"),
+            deterministic=True,
+            verbose=0,
+        ))
+
+    algo_cls = _algorithms()[cfg["algo"]]
+    model = algo_cls(
+        cfg["policy"],
+        venv,
+        seed=cfg["seed"],
+        device=cfg["device"],
+        policy_kwargs=policy_kwargs(cfg),
+        tensorboard_log=_tensorboard_dir(run_dir, log),
+        verbose=verbose,
+        **algorithm_kwargs(cfg),
+    )
+
+    def save(name="model"):
+        model.save(run_dir / name)
+        if isinstance(venv, VecNormalize):
+            venv.save(str(run_dir / "vecnormalize.pkl"))
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    # Ctrl-C (also when started in the background, where SIGINT is inherited as
+    # ignored) and SIGTERM (e.g. `timeout`) save the model before leaving.
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    interrupted = False
+    start = time.perf_counter()
+    try:
+        model.learn(
+            total_timesteps=cfg["total_timesteps"],
+            callback=CallbackList(callbacks),
+            log_interval=cfg["log_interval"],
+            tb_log_name="run",
+            progress_bar=progress,
+        )
+    except KeyboardInterrupt:
+        interrupted = True
+        log("\ninterrupted: saving the model before leaving")
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    wall = time.perf_counter() - start
+    save()
+    summary = {
+        "env": cfg["env"],
+        "algo": cfg["algo"],
+        "seed": cfg["seed"],
+        "total_timesteps": cfg["total_timesteps"],
+        "timesteps_done": int(model.num_timesteps),
+        "train_seconds": wall,
+        "train_steps_per_second": model.num_timesteps / wall if wall > 0 else None,
+        "interrupted": interrupted,
+        "best_model": str(run_dir / "best" / "best_model.zip") if eval_env is not None else None,
+    }
+    (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2))
+    try:
+        venv.close()
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass
+    if eval_env is not None:
+        eval_env.close()
+    try:
+        from .plot import plot_run
+
+        plot_run(run_dir)
+    except Exception as exc:  # a plot must never lose a trained model
+        log(f"learning-curve plot failed: {exc}")
+    return summary
+
+
+def _banner(cfg, env_info, run_dir, log=print):
+    log(f"run folder: {run_dir}")
+    log(f"{cfg['env']} with {cfg['algo']} ({cfg['policy']}), {cfg['n_envs']} x {cfg['vec_env']}, "
+        f"{cfg['total_timesteps']} steps, seed {cfg['seed']}")
+    log(f"mesh: {env_info['mesh']}; {env_info['elements']} elements, {env_info['vertices']} vertices "
+        f"({env_info['surface_vertices']} on the surface), {env_info['substeps']} sub-steps per step; "
+        f"measured {env_info['steps_per_second']:.0f} env steps/s "
+        f"({env_info['step_ms']:.3f} ms/step, {env_info['physics_ms']:.3f} ms physics)")
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        cfg, env_info = resolve(args.config, args.overrides, args.total_timesteps, args.seed)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    from .common import env_short_name
+
+    name = args.run_name or "__".join([
+        env_short_name(cfg["env"]), Path(args.config).stem, str(cfg["seed"]),
+        time.strftime("%Y%m%d-%H%M%S"),
+    ])
+    run_dir = Path(args.runs_dir) / name
+    _banner(cfg, env_info, run_dir)
+    summary = train(cfg, env_info, run_dir, progress=not args.no_progress, verbose=args.verbose)
+    print(f"trained {summary['timesteps_done']} steps in {summary['train_seconds']:.1f} s "
+          f"({summary['train_steps_per_second']:.0f} steps/s); saved {run_dir / 'model.zip'}")
+    print(f"evaluate: python -m agents.evaluate {run_dir} --episodes 100 --deterministic")
+    return 130 if summary["interrupted"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Smoke tests of agents.train / agents.evaluate with configs/agents/smoke.yaml.
+
+Each training runs in-process for a few hundred steps on the smallest Push mesh.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents import evaluate as evaluate_mod
+from agents import train as train_mod
+from agents.config import ConfigError, apply_overrides, parse_schedule, validate_config
+
+ROOT = Path(__file__).resolve().parent.parent
+SMOKE = str(ROOT / "configs" / "agents" / "smoke.yaml")
+AGENT_CONFIGS = sorted((ROOT / "configs" / "agents").glob("*.yaml"))
+
+
+def _train(tmp_path, name, *overrides):
+    argv = ["--config", SMOKE, "--runs-dir", str(tmp_path), "--run-name", name, "--no-progress",
+            *overrides]
+    assert train_mod.main(argv) == 0
+    return tmp_path / name
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    return _train(tmp_path_factory.mktemp("runs"), "smoke")
+
+
+def test_smoke_train_writes_a_loadable_run(smoke_run):
+    from stable_baselines3 import PPO
+
+    for name in ("config.yaml", "env_info.json", "model.zip", "vecnormalize.pkl",
+                 "train_summary.json", "learning_curve.png", "best/best_model.zip",
+                 "eval/evaluations.npz"):
+        assert (smoke_run / name).exists(), name
+    assert list((smoke_run / "checkpoints").glob("model_*_steps.zip"))
+    assert list((smoke_run / "monitor").glob("*.monitor.csv"))
+    info = json.loads((smoke_run / "env_info.json").read_text())
+    assert info["elements"] <= 16 and info["substeps"] >= 1 and info["steps_per_second"] > 0
+    model = PPO.load(smoke_run / "model.zip", device="cpu")
+    action, _ = model.predict(np.zeros(model.observation_space.shape, np.float32))
+    assert action.shape == (2,)
+    summary = json.loads((smoke_run / "train_summary.json").read_text())
+    assert summary["timesteps_done"] >= 256 and not summary["interrupted"]
+
+
+def test_evaluate_writes_video_and_json_line(smoke_run, capsys):
+    assert evaluate_mod.main([str(smoke_run), "--episodes", "2", "--video", "--video-episodes", "1",
+                              "--deterministic"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    result = json.loads(last)
+    assert result["episodes"] == 2
+    for key in ("success_rate", "mean_return", "mean_final_distance"):
+        assert math.isfinite(result[key])
+    video = Path(result["video"])
+    assert video.exists() and video.stat().st_size > 1000
+    assert video.parent == smoke_run
+
+
+@pytest.mark.parametrize("policy", ["random", "zero"])
+def test_baselines_use_the_same_seeds(smoke_run, capsys, policy):
+    assert evaluate_mod.main([str(smoke_run), "--episodes", "2", "--policy", policy]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["policy"] == policy and result["episodes"] == 2
+    if policy == "zero":
+        # the circle never moves, so the body stays where it was placed: return 0 + contact
+        assert result["success_rate"] == 0.0
+
+
+def test_seeds_reproduce_training_at_one_env(tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    runs = [_train(tmp_path, f"r{i}", "n_envs=1", "eval_freq=0", "checkpoint_freq=0",
+                   "--total-timesteps", "128") for i in range(2)]
+    params = [PPO.load(r / "model.zip", device="cpu").policy.state_dict() for r in runs]
+    for key in params[0]:
+        assert torch.equal(params[0][key], params[1][key]), key
+    other = _train(tmp_path, "r_other", "n_envs=1", "eval_freq=0", "checkpoint_freq=0",
+                   "--total-timesteps", "128", "--seed", "5")
+    changed = PPO.load(other / "model.zip", device="cpu").policy.state_dict()
+    assert any(not torch.equal(params[0][k], changed[k]) for k in params[0])
+
+
+def _error(capsys, *argv):
+    assert train_mod.main(["--config", SMOKE, "--runs-dir", "/nonexistent", *argv]) == 2
+    return capsys.readouterr().err
+
+
+def test_unknown_algorithm(capsys):
+    err = _error(capsys, "algo=dqn_plus")
+    assert "algo" in err and "ppo" in err and "sac" in err
+
+
+def test_unknown_key(capsys):
+    err = _error(capsys, "n_step=64")
+    assert "'n_step'" in err and "n_steps" in err
+
+
+def test_unknown_policy_kwarg_and_activation(capsys):
+    assert "activation_fn" in _error(capsys, "policy_kwargs.activation_fn=sigmoidish")
+    assert "'netarch'" in _error(capsys, "policy_kwargs.netarch=[8]")
+
+
+@pytest.mark.parametrize("budget", ["0", "-5", "abc", "2.5"])
+def test_bad_budget(capsys, budget):
+    err = _error(capsys, f"env_kwargs.element_budget={budget}")
+    assert "element_budget" in err
+
+
+def test_budget_below_the_smallest_mesh(capsys):
+    err = _error(capsys, "env_kwargs.element_budget=3")
+    assert "element_budget" in err and "allowed" in err
+
+
+def test_budget_and_target_are_exclusive(capsys):
+    err = _error(capsys, "target_step_ms=1.0")
+    assert "element_budget" in err and "target_step_ms" in err
+    err = _error(capsys, "env_kwargs.element_budget=null", "target_step_ms=-1")
+    assert "target_step_ms" in err
+
+
+def test_unknown_scene_keyword(capsys):
+    err = _error(capsys, "env_kwargs.stifness=3")
+    assert "stifness" in err and "stiffness" in err
+
+
+def test_schedules_and_overrides():
+    assert parse_schedule("learning_rate", 1e-3) == 1e-3
+    lin = parse_schedule("learning_rate", "lin_3e-4")
+    assert lin(1.0) == pytest.approx(3e-4) and lin(0.5) == pytest.approx(1.5e-4)
+    with pytest.raises(ConfigError, match="learning_rate"):
+        parse_schedule("learning_rate", "__import__('os')")
+    cfg = apply_overrides({"a": {"b": 1}}, ["a.c=[1, 2]", "d=3e-4"])
+    assert cfg == {"a": {"b": 1, "c": [1, 2]}, "d": 3e-4}
+    with pytest.raises(ConfigError, match="key=value"):
+        apply_overrides({}, ["novalue"])
+
+
+@pytest.mark.parametrize("path", AGENT_CONFIGS, ids=lambda p: p.stem)
+def test_provided_configs_validate(path):
+    from agents.config import load_config
+
+    cfg = validate_config(load_config(path))
+    assert cfg["env"].startswith("GradElastic/")
+
+
+def test_target_step_ms_picks_a_budget():
+    from agents.common import budget_for_step_time
+
+    budget, detail = budget_for_step_time("GradElastic/Push-v0", {}, 3.0, log=lambda *a: None)
+    assert budget >= 16
+    assert detail["predicted_step_ms"] <= 3.0
+    assert detail["us_per_vertex_step"] > 0
+    with pytest.raises(ConfigError, match="target_step_ms"):
+        budget_for_step_time("GradElastic/Push-v0", {}, 1e-6, log=lambda *a: None)
