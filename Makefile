@@ -32,7 +32,8 @@ test: $(STAMP) $(NUMBA_STAMP)
 DEMO_RUN := runs/demo_push
 demo: $(STAMP) $(NUMBA_STAMP)
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 3 --size 10
-	$(VENV)/bin/gradelastic mesh --shape ball --dim 2 --size 32 --png $(DEMO_RUN)_mesh.png
+	mkdir -p runs
+	$(VENV)/bin/gradelastic mesh --shape ball --dim 2 --size 32 --png runs/demo_mesh_ball2d.png
 	rm -rf $(DEMO_RUN)
 	$(PY) -m agents.train --config configs/agents/push_ppo.yaml --total-timesteps 800000 --run-name demo_push
 	$(PY) -m agents.evaluate $(DEMO_RUN) --episodes 100 --policy random
