@@ -60,7 +60,7 @@ def _deformed_world(mesh: Mesh, parallel: bool, seed: int = 0):
 
 
 def time_substeps(mesh: Mesh, parallel: bool, min_seconds: float = 0.3,
-                  substeps_per_call: int = 20) -> dict:
+                  substeps_per_call: int = 100) -> dict:
     """Wall time per sub-step and per vertex-step of ``mesh``'s world."""
     world = _deformed_world(mesh, parallel)
     dt = world.dt_max * 0.999
@@ -111,8 +111,9 @@ def largest_realtime_ball(dim: int, reference: bool, threads: int, sizes) -> dic
             ratio_par, _ = seconds_per_sim_second(mesh, True)
             if ratio_par < ratio:
                 ratio, path = ratio_par, "parallel"
-        row = {"size": size, "elements": mesh.n_elements, "vertices": mesh.n_vertices,
-               "seconds_per_sim_second": ratio, "substeps_per_second": n_sub * 30, "path": path}
+        row = {"size": size, "voxels": mesh.n_voxels, "elements": mesh.n_elements,
+               "vertices": mesh.n_vertices, "seconds_per_sim_second": ratio,
+               "substeps_per_second": n_sub * 30, "path": path}
         if ratio > 1.0:
             return {"realtime": best, "first_too_slow": row}
         best = row
@@ -125,7 +126,7 @@ PERF_MESHES = {
 }
 REALTIME_SIZES = {
     2: (32, 64, 128, 256, 512, 768, 1024, 1536, 2048),
-    3: (10, 16, 24, 32, 40, 48, 56, 64, 72, 80, 96, 112, 128),
+    3: (10, 16, 24, 32, 40, 48, 56, 64, 72, 80, 84, 88, 92, 96, 104, 112, 128),
 }
 REALTIME_REFERENCE_SIZES = {
     2: (16, 32, 48, 64, 96, 128, 192, 256, 384, 512),
@@ -186,7 +187,8 @@ def run_perf(quick: bool = False, log=print) -> dict:
             rt = res["realtime"]
             more = "" if res["first_too_slow"] else " (largest size tried)"
             if rt:
-                log(f"{key} real time, {label:<11}: ball {rt['size']:>4} = {rt['elements']:>7} "
+                log(f"{key} real time, {label:<11}: ball {rt['size']:>4} ({rt['voxels']} voxels) = "
+                    f"{rt['elements']:>7} "
                     f"elements, {rt['vertices']:>7} vertices, {rt['substeps_per_second']} sub-steps/s, "
                     f"{rt['seconds_per_sim_second']:.2f} s per simulated s ({rt['path']}){more}")
     return out

@@ -11,28 +11,51 @@ __all__ = ["ShapeEnv", "TARGETS", "target_outline", "outline_iou"]
 
 # The target family: name -> (semi-axis ratio a/b, kind). Every target has the
 # body's rest area, so plastic creep (which keeps the area) can reach it.
-TARGETS = ("ellipse_1.6", "ellipse_2.2", "bar", "dent")
+TARGETS = ("ellipse_1.4", "flat_0.5", "squeeze_0.7", "dent_0.9")
 OUTLINE_POINTS = 32
 RASTER = 48
 
 
+def _parameter(kind: str) -> float:
+    try:
+        return float(kind.split("_", 1)[1])
+    except (IndexError, ValueError):
+        raise ValueError(f"target {kind!r} needs a number after '_' (e.g. 'ellipse_1.4')") from None
+
+
 def target_outline(kind: str, area: float, angle: float, n: int = 128) -> np.ndarray:
-    """Counter-clockwise outline ``(n, 2)`` of the given area, its centroid at the origin."""
+    """Counter-clockwise outline ``(n, 2)`` of the given area, its centroid at the origin.
+
+    ``kind`` is ``ellipse_R`` (axis ratio ``R``), ``flat_F`` (a disk cut by one
+    chord at ``F`` of its radius), ``squeeze_F`` (cut by two opposite chords),
+    ``dent_D`` (a disk whose radius dips by ``D`` around one side, a bean) or
+    ``bar`` (a rounded bar of aspect 2.5); then scaled to ``area`` and turned by
+    ``angle``.
+    """
     t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    c, s = np.cos(t), np.sin(t)
     if kind.startswith("ellipse_"):
-        ratio = float(kind.split("_")[1])
-        pts = np.stack([ratio**0.5 * np.cos(t), ratio**-0.5 * np.sin(t)], axis=1)
+        ratio = _parameter(kind)
+        pts = np.stack([ratio**0.5 * c, ratio**-0.5 * s], axis=1)
+    elif kind.startswith("flat_") or kind.startswith("squeeze_"):
+        f = _parameter(kind)
+        # the unit disk cut by the chord x = f (and x = -f for squeeze), as r(t)
+        r = np.ones(n)
+        ok = c > 1e-9
+        r[ok] = np.minimum(1.0, f / c[ok])
+        if kind.startswith("squeeze_"):
+            ok = c < -1e-9
+            r[ok] = np.minimum(r[ok], -f / c[ok])
+        pts = np.stack([r * c, r * s], axis=1)
     elif kind == "bar":
-        # a rounded bar (superellipse, exponent 6) of aspect 2.5
-        e = 2.0 / 6.0
-        c, s = np.cos(t), np.sin(t)
+        e = 2.0 / 6.0  # superellipse, exponent 6
         pts = np.stack([2.5**0.5 * np.sign(c) * np.abs(c) ** e, 2.5**-0.5 * np.sign(s) * np.abs(s) ** e], 1)
-    elif kind == "dent":
-        # a disk pressed in on one side (a bean): radius dips by 90% around angle 0
-        r = 1.0 - 0.9 * np.exp(-((np.angle(np.exp(1j * t))) ** 2) / (2 * 0.6**2))
-        pts = np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+    elif kind.startswith("dent_"):
+        depth = _parameter(kind)
+        r = 1.0 - depth * np.exp(-((np.angle(np.exp(1j * t))) ** 2) / (2 * 0.6**2))
+        pts = np.stack([r * c, r * s], axis=1)
     else:
-        raise ValueError(f"unknown target {kind!r}; allowed: {', '.join(TARGETS)}")
+        raise ValueError(f"unknown target {kind!r}; allowed: ellipse_R, flat_F, squeeze_F, dent_D, bar")
     x, y = pts[:, 0], pts[:, 1]
     cross = x * np.roll(y, -1) - np.roll(x, -1) * y
     raw = 0.5 * np.sum(cross)
