@@ -4,10 +4,11 @@ element budget (given, or derived from a target step time), the speed probe."""
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
+
+from gradelastic_env.bench import time_env_steps
 
 from .config import ConfigError
 
@@ -41,36 +42,9 @@ def _make_checked(env_id: str, env_kwargs: dict[str, Any]):
 
 def _time_steps(env, seconds: float, min_steps: int = 50) -> dict[str, float]:
     """Random-action steps of ``env`` for about ``seconds``: steps/s and physics time."""
-    base = env.unwrapped
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    for _ in range(10):
-        env.step(env.action_space.sample())
-    world_time = 0.0
-    original = base.world.step
-
-    def timed(control_dt=None):
-        nonlocal world_time
-        t = time.perf_counter()
-        r = original(control_dt)
-        world_time += time.perf_counter() - t
-        return r
-
-    base.world.step = timed
-    steps, start = 0, time.perf_counter()
-    try:
-        while True:
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            steps += 1
-            if terminated or truncated:
-                env.reset()
-            elapsed = time.perf_counter() - start
-            if elapsed >= seconds and steps >= min_steps:
-                break
-    finally:
-        base.world.step = original
-    return {"steps_per_second": steps / elapsed, "step_ms": 1e3 * elapsed / steps,
-            "physics_ms": 1e3 * world_time / steps}
+    r = time_env_steps(env, steps=min_steps, seconds=seconds)
+    return {"steps_per_second": r["steps_per_second"], "step_ms": r["step_ms"],
+            "physics_ms": r["physics_ms"]}
 
 
 def describe_env(env) -> dict[str, Any]:

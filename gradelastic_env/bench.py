@@ -194,16 +194,17 @@ def run_perf(quick: bool = False, log=print) -> dict:
     return out
 
 
-def _time_env(make, steps: int, render: bool) -> dict:
-    env = make()
+def time_env_steps(env, steps: int = 0, seconds: float = 0.0, render: bool = False) -> dict:
+    """Random-action steps of ``env`` (at least ``steps`` and ``seconds``), resetting
+    at episode ends: steps per second and the share spent in ``World.step``."""
+    base = env.unwrapped
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(256)]
-    for i in range(20):
+    for i in range(20):  # warm up (kernels loaded, caches hot)
         env.step(actions[i])
         if render:
             env.render()
-    base = env.unwrapped
     world_time = 0.0
     original = base.world.step
 
@@ -215,18 +216,31 @@ def _time_env(make, steps: int, render: bool) -> dict:
         return r
 
     base.world.step = timed
-    start = time.perf_counter()
-    for i in range(steps):
-        _, _, terminated, truncated, _ = env.step(actions[i % 256])
-        if render:
-            env.render()
-        if terminated or truncated:
-            env.reset()
-    elapsed = time.perf_counter() - start
-    base.world.step = original
-    env.close()
-    return {"steps_per_second": steps / elapsed, "physics_fraction": world_time / elapsed,
+    done, start = 0, time.perf_counter()
+    try:
+        while True:
+            _, _, terminated, truncated, _ = env.step(actions[done % 256])
+            if render:
+                env.render()
+            done += 1
+            if terminated or truncated:
+                env.reset()
+            elapsed = time.perf_counter() - start
+            if done >= max(steps, 1) and elapsed >= seconds:
+                break
+    finally:
+        base.world.step = original
+    return {"steps_per_second": done / elapsed, "physics_fraction": world_time / elapsed,
+            "step_ms": 1e3 * elapsed / done, "physics_ms": 1e3 * world_time / done,
             "substeps": base.substeps, "elements": base.mesh.n_elements}
+
+
+def _time_env(make, steps: int, render: bool) -> dict:
+    env = make()
+    try:
+        return time_env_steps(env, steps=steps, render=render)
+    finally:
+        env.close()
 
 
 def _time_vec(env_id: str, mode: str, steps: int) -> float:
