@@ -27,7 +27,7 @@ $(NUMBA_STAMP): $(PACKAGE_SOURCES)
 test: $(STAMP) $(NUMBA_STAMP)
 	$(PY) -m pytest -q
 
-# The main job: the paper's reduced sphere, then PPO on Push-v0 (about 5 minutes on
+# The main job: the paper's reduced sphere, then PPO on Push-v0 (1.5M steps, about 10 minutes on
 # 2 cores), evaluated against the random policy on the same 100 episodes.
 DEMO_RUN := runs/demo_push
 demo: $(STAMP) $(NUMBA_STAMP)
@@ -35,7 +35,7 @@ demo: $(STAMP) $(NUMBA_STAMP)
 	mkdir -p runs
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 2 --size 32 --png runs/demo_mesh_ball2d.png
 	rm -rf $(DEMO_RUN)
-	$(PY) -m agents.train --config configs/agents/push_ppo.yaml --total-timesteps 800000 --run-name demo_push
+	$(PY) -m agents.train --config configs/agents/push_ppo.yaml --run-name demo_push
 	$(PY) -m agents.evaluate $(DEMO_RUN) --episodes 100 --policy random
 	$(PY) -m agents.evaluate $(DEMO_RUN) --episodes 100 --deterministic --video
 
