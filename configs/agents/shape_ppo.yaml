@@ -1,9 +1,17 @@
-# PPO on GradElastic/Shape-v0. The mesh comes from a target step time: the
-# script measures this machine's per-vertex cost and picks the most accurate
-# mesh whose predicted env step (physics + the IoU raster) fits 0.35 ms (on an idle 2-core machine: ~68 elements).
+# PPO on GradElastic/Shape-v0 (defaults of configs/scenes/shape.yaml: a firm
+# clay disk, stiffness 20, pressed by a broad circle, radius 0.12; targets
+# ellipse_1.4 / flat_0.5 / squeeze_0.7 / dent_0.9 at a random orientation,
+# success at IoU 0.88). 40 elements is the default mesh (size-16 ball, 64 surface
+# vertices, 13 sub-steps per control step, ~0.26 ms per env step). The
+# shape_frame wrapper (agents/wrappers.py) shows the policy the scene in the
+# target's frame, plus where the body sticks out of the target (the "excess"
+# per direction), and reads the action as (toward the body, round it); it
+# changes neither dynamics, reward nor success.
 env: GradElastic/Shape-v0
 algo: ppo
-target_step_ms: 0.35
+env_kwargs:
+  element_budget: 40
+wrappers: [shape_frame]
 n_envs: 8
 vec_env: DummyVecEnv
 normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
@@ -12,12 +20,12 @@ policy_kwargs:
   net_arch: [128, 128]
   activation_fn: tanh
   log_std_init: -0.5
-total_timesteps: 400000
+total_timesteps: 800000
 seed: 0
 torch_threads: 1
-eval_freq: 50000
+eval_freq: 100000
 eval_episodes: 10
-checkpoint_freq: 100000
+checkpoint_freq: 200000
 # PPO hyperparameters
 n_steps: 256
 batch_size: 256

@@ -3,22 +3,22 @@
 shape: ball
 size: 16
 body_diameter: 0.4
-stiffness: 4.0
+stiffness: 20.0     # firm clay: a press squeezes the whole body (at 4 the circle cuts through it)
 density: 1.0
 damping: 4.0
 poisson: 0.0
 table_friction: 1.0
 control_dt: 0.05
-manipulator_radius: 0.06
+manipulator_radius: 0.12  # a broad pusher (0.6 x the body radius) spreads the press
 manipulator_speed: 0.5
 manipulator_friction: 0.3
 grade: 0
 max_level: null
 element_budget: null
 arena_half_size: 1.0
-plastic_yield: 0.03      # strain at which the rest shape starts to creep
+plastic_yield: 0.01      # strain at which the rest shape starts to creep (low: the squeeze stays)
 plastic_creep: 20.0      # creep rate [1/s] past the yield
 plastic_cap: 0.8         # largest relative change of an element's rest shape
-success_threshold: 0.85  # IoU with the target that ends the episode
+success_threshold: 0.88  # IoU with the target that ends the episode (every target starts <= 0.82)
 render_width: 256
 render_height: 256

@@ -139,7 +139,7 @@ class ShapeEnv(TabletopEnv):
 
     ## Rewards
 
-    - ``reward_iou``: ``10 x`` the change of the IoU between the body and the
+    - ``reward_iou``: ``50 x`` the change of the IoU between the body and the
       target this step (both rastered on a 48 x 48 grid around the body);
     - ``reward_contact``: ``-0.2 x`` the gap between the circle's rim and the
       body's surface (arena units);
@@ -179,7 +179,7 @@ class ShapeEnv(TabletopEnv):
     task_keywords = ("plastic_yield", "plastic_creep", "plastic_cap", "success_threshold")
     plastic = True
     success_bonus = 10.0
-    iou_weight = 10.0
+    iou_weight = 50.0
     contact_weight = 0.2
 
     def _goal_size(self) -> int:
