@@ -9,8 +9,11 @@ from .base import TabletopEnv
 
 __all__ = ["ShapeEnv", "TARGETS", "target_outline", "outline_iou"]
 
-# The target family: name -> (semi-axis ratio a/b, kind). Every target has the
-# body's rest area, so plastic creep (which keeps the area) can reach it.
+# The target family, drawn uniformly at reset (see target_outline for the kinds).
+# Every target has the body's rest area, so plastic creep (which keeps the area)
+# can reach it. The undeformed disk starts at IoU ~0.81 / 0.82 / 0.79 / 0.78 with
+# them (40-element default mesh), below success_threshold (0.88); a scripted
+# "press where the body sticks out most" policy reaches 0.88 in 98% of episodes.
 TARGETS = ("ellipse_1.4", "flat_0.5", "squeeze_0.7", "dent_0.9")
 OUTLINE_POINTS = 32
 RASTER = 48
@@ -106,12 +109,15 @@ class ShapeEnv(TabletopEnv):
     """
     ## Description
 
-    An elasto-plastic body (a soft clay-like disk by default) lies on a table
+    An elasto-plastic body (a firm clay-like disk by default) lies on a table
     seen from above; a rigid circle driven by a velocity command presses it. Past
     a yield strain the body's rest shape creeps toward its deformed shape (keeping
     its area), so dents stay. The task is to shape the body into a target outline
-    drawn at every reset from a small family — ellipses of aspect ratio 1.6 and
-    2.2, a rounded bar, a disk with a dent — at a random orientation. The target
+    drawn at every reset from a small family a single pusher can reach — an
+    ellipse of aspect ratio 1.4 (``ellipse_1.4``), a disk with one side flattened
+    (``flat_0.5``: cut by a chord at half its radius), a disk flattened on two
+    opposite sides (``squeeze_0.7``), a disk with a deep dent, a bean
+    (``dent_0.9``) — all of the body's area, at a random orientation. The target
     is compared with the body's outline wherever the body is: the target is
     centred on the body's centre of mass.
 
@@ -153,7 +159,8 @@ class ShapeEnv(TabletopEnv):
 
     ## Episode End
 
-    - Termination: IoU >= ``success_threshold`` (``info["is_success"]``).
+    - Termination: IoU >= ``success_threshold`` (0.88 by default; the undeformed
+      disk starts at 0.78-0.82 against every target) (``info["is_success"]``).
     - Truncation: ``max_episode_steps`` (200) or a simulator divergence
       (``info["diverged"] = True``).
 
