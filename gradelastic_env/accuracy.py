@@ -396,8 +396,9 @@ def run_scene(scene: Scene, specs: list[ModelSpec], log: Callable = print,
 
 
 COLUMNS = ("model", "elements", "vertices", "substeps", "seconds_per_sim_second",
-           "cpu_seconds_per_sim_second", "speedup_vs_reference", "error_mean", "error_max", "error_rel_deformation",
-           "final_residual", "volume_ratio_max", "volume_ratio_min", "peak_contact_force")
+           "cpu_seconds_per_sim_second", "speedup_vs_reference", "error_mean", "error_max",
+           "error_rel_deformation", "final_residual", "volume_ratio_max", "volume_ratio_min",
+           "peak_contact_force")
 
 
 def _fmt(v) -> str:
