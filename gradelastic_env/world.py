@@ -600,6 +600,15 @@ class World:
         self._mvel.fill(0.0)
         self.time = 0.0
         self._summary = None
+        self._sync_backup_rest_offsets()
+
+    def _sync_backup_rest_offsets(self) -> None:
+        # Without plasticity only reset/set_state change the rest offsets, so step()
+        # does not copy them into its rollback backup (megabytes on a large mesh):
+        # they are synced here instead.
+        backup = getattr(self, "_backup", None)
+        if backup is not None and self.plasticity is None:
+            np.copyto(backup.rest_offsets, self._q)
 
     def get_state(self) -> WorldState:
         """A copy of everything that evolves (see :class:`WorldState`)."""
@@ -631,6 +640,8 @@ class World:
             np.copyto(dst, src)
         self.time = float(state.time)
         self._summary = None
+        if state is not self._backup:
+            self._sync_backup_rest_offsets()
 
     @property
     def positions(self) -> np.ndarray:
@@ -767,7 +778,8 @@ class World:
             np.copyto(b.positions, self._x)
             np.copyto(b.velocities, self._v)
             np.copyto(b.rotations, self._rot)
-            np.copyto(b.rest_offsets, self._q)
+            if self.plasticity is not None:  # otherwise kept in sync on reset/set_state
+                np.copyto(b.rest_offsets, self._q)
             np.copyto(b.manipulator_position, self._center)
             np.copyto(b.manipulator_velocity, self._mvel)
             b.time = self.time

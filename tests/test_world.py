@@ -441,6 +441,31 @@ def test_non_finite_state_is_detected_and_rolled_back():
     assert after.time == before.time
 
 
+def test_rollback_restores_rest_offsets_set_from_outside_without_plasticity():
+    # Without plasticity step() does not copy the rest offsets into its backup; a
+    # state set from outside must still come back exactly on a rollback.
+    w = World(ball(2), control_dt=0.05)
+    w.step()  # the backup exists now
+    state = w.get_state()
+    state.rest_offsets = state.rest_offsets * 1.1
+    w.set_state(state)
+    w.step()
+    v = np.array(w.velocities)
+    v[3] = 1e300
+    w.set_positions(w.positions, v)
+    before = w.get_state()
+    with pytest.raises(SimulationDiverged):
+        w.step()
+    np.testing.assert_array_equal(w.rest_offsets, before.rest_offsets)
+    np.testing.assert_array_equal(w.rest_offsets, state.rest_offsets)
+    w.reset()
+    w.step()
+    w.set_positions(w.positions, v)
+    with pytest.raises(SimulationDiverged):
+        w.step()
+    np.testing.assert_array_equal(w.rest_offsets, ball(2).element_rest_offsets)
+
+
 def test_energy_blow_up_is_detected():
     w = World(ball(2), control_dt=0.5)
     rng = np.random.default_rng(3)
