@@ -72,6 +72,14 @@ __all__ = [
 ]
 
 
+# Rotation extraction (3D): a sub-step iterates at most ``rotation_iterations`` times
+# from its warm start and stops once the update angle is below ROTATION_TOL radians.
+# A measured energy (end of a control step, elastic_energy()) refines the same warm
+# start by the same iterations, so it costs one element pass, not a full convergence;
+# its error is second order in the remaining angle.
+ROTATION_TOL = 1e-10
+
+
 class SimulationDiverged(RuntimeError):
     """The simulation produced a non-finite value or an energy blow-up.
 
@@ -210,7 +218,7 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
     ``done < n_sub`` means the elastic energy at the start of sub-step ``done`` was
     non-finite or above ``energy_limit`` (the caller rolls back). After a complete
     step, ``end_energy`` is the elastic energy of the final state (as
-    :func:`~gradelastic_env.elastic.element_energy` with 50 iterations, 1e-13;
+    :func:`~gradelastic_env.elastic.element_energy` with ``max_iter``, ``tol``;
     ``rot`` is not touched by it) and ``finite, kinetic, potential, vmax`` its
     :func:`~gradelastic_env.elastic.state_summary`. ``force_sum (d,)`` accumulates
     the per-sub-step force on the manipulator (``force_step`` is its workspace);
@@ -247,7 +255,8 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
         if has_manip:
             contacts = max(contacts, _manipulator(x, v, inv_mass, surface, center, mvel, radius,
                                                   mfriction, dt, force_step, force_sum))
-    element_energy_range(0, n_el, x, offsets, verts, q, k, rot, rot_scratch, 50, 1e-13,
+    element_energy_range(0, n_el, x, offsets, verts, q, k, rot, rot_scratch,
+                         max_iter, tol,
                          elem_energy)
     end_energy = sum_energy(elem_energy)
     finite, kinetic, potential, vmax = state_summary(x, v, mass, gravity, has_gravity)
@@ -311,7 +320,8 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
                                                   mfriction, dt, force_step, force_sum))
     for c in prange(nc_el):
         element_energy_range(n_el * c // nc_el, n_el * (c + 1) // nc_el, x, offsets, verts,
-                             q, k, rot, rot_scratch, 50, 1e-13, elem_energy)
+                             q, k, rot, rot_scratch, max_iter, tol,
+                             elem_energy)
     end_energy = sum_energy(elem_energy)
     finite, kinetic, potential, vmax = state_summary(x, v, mass, gravity, has_gravity)
     return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax
@@ -716,7 +726,8 @@ class World:
     def elastic_energy(self) -> float:
         """``Σ_e k_e/2 Σ_i |x_i - g_i|²`` now (does not change the state)."""
         return float(element_energy(self._x, self._offsets, self._verts, self._q, self._k,
-                                    self._rot, self._rot_scratch, 50, 1e-13))
+                                    self._rot, self._rot_scratch,
+                                    self.rotation_iterations, ROTATION_TOL))
 
     def kinetic_energy(self) -> float:
         return float(0.5 * np.sum(self._mass[:, None] * self._v**2))
@@ -818,7 +829,7 @@ class World:
             0.0 if p is None else float(p.yield_strain),
             0.0 if p is None else float(p.creep) * dt,
             1.0 if p is None else float(p.cap),
-            self.rotation_iterations, 1e-10, self._gravity_arr,
+            self.rotation_iterations, ROTATION_TOL, self._gravity_arr,
             self.gravity is not None, self.table_drag, self.table_friction,
             self._plane_normal, self._plane_offset, self._plane_friction,
             m is not None, self._center, self._mvel,
