@@ -61,6 +61,7 @@ from numba import njit
 
 from . import contact as _contact_module
 from .contact import circle_contact, manipulator_substep_bound, sphere_contact, surface_triangles
+from .elastic import angular_velocity_3d
 from .mesh import Mesh, build_mesh
 from .world import HalfPlane, Manipulator, SimulationDiverged, StepResult
 
@@ -301,20 +302,7 @@ def cell_damping(x, v, cells, mass_share, damping, force):
                 i01 -= px * py
                 i02 -= px * pz
                 i12 -= py * pz
-            ridge = 1e-12 * (i00 + i11 + i22) + 1e-300
-            i00 += ridge
-            i11 += ridge
-            i22 += ridge
-            c00 = i11 * i22 - i12 * i12
-            c01 = i02 * i12 - i01 * i22
-            c02 = i01 * i12 - i02 * i11
-            c11 = i00 * i22 - i02 * i02
-            c12 = i01 * i02 - i00 * i12
-            c22 = i00 * i11 - i01 * i01
-            idet = i00 * c00 + i01 * c01 + i02 * c02
-            wx = (c00 * lx + c01 * ly + c02 * lz) / idet
-            wy = (c01 * lx + c11 * ly + c12 * lz) / idet
-            wz = (c02 * lx + c12 * ly + c22 * lz) / idet
+            wx, wy, wz = angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz)
             for s in range(n):
                 i = cells[c, s]
                 px = x[i, 0] - cx

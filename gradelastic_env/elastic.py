@@ -172,6 +172,27 @@ def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
     return qw, qx, qy, qz
 
 
+@njit(cache=True, fastmath=_CONTRACT)
+def angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz):
+    """``ω = I⁻¹ L`` for a symmetric 3x3 inertia ``I`` (scalars in, scalars out, so a
+    hot loop may call it). A collinear (collapsed) element has a singular ``I``; the
+    tiny ridge keeps ω finite and only changes it along the degenerate axis."""
+    ridge = 1e-12 * (i00 + i11 + i22) + 1e-300
+    i00 += ridge
+    i11 += ridge
+    i22 += ridge
+    c00 = i11 * i22 - i12 * i12
+    c01 = i02 * i12 - i01 * i22
+    c02 = i01 * i12 - i02 * i11
+    c11 = i00 * i22 - i02 * i02
+    c12 = i01 * i02 - i00 * i12
+    c22 = i00 * i11 - i01 * i01
+    idet = i00 * c00 + i01 * c01 + i02 * c02
+    return ((c00 * lx + c01 * ly + c02 * lz) / idet,
+            (c01 * lx + c11 * ly + c12 * lz) / idet,
+            (c02 * lx + c12 * ly + c22 * lz) / idet)
+
+
 # ----------------------------------------------------------------------------------
 # Per-element goals and forces
 #
@@ -477,22 +498,7 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
         ke = k[e]
         energy = 0.0
         if has_damp:
-            # A collinear (collapsed) element has a singular I; the tiny ridge keeps ω
-            # finite and only changes it along the degenerate axis.
-            ridge = 1e-12 * (i00 + i11 + i22) + 1e-300
-            i00 += ridge
-            i11 += ridge
-            i22 += ridge
-            c00 = i11 * i22 - i12 * i12
-            c01 = i02 * i12 - i01 * i22
-            c02 = i01 * i12 - i02 * i11
-            c11 = i00 * i22 - i02 * i02
-            c12 = i01 * i02 - i00 * i12
-            c22 = i00 * i11 - i01 * i01
-            idet = i00 * c00 + i01 * c01 + i02 * c02
-            wx = (c00 * lx + c01 * ly + c02 * lz) / idet
-            wy = (c01 * lx + c11 * ly + c12 * lz) / idet
-            wz = (c02 * lx + c12 * ly + c22 * lz) / idet
+            wx, wy, wz = angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz)
             c = damping * mass_share[e]
             for j in range(o0, o1):
                 i = verts[j]

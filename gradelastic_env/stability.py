@@ -49,6 +49,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .accuracy import rigid_residual
 from .mesh import build_mesh
 from .voxels import make_shape
 from .world import HalfPlane, Manipulator, SimulationDiverged, World
@@ -60,18 +61,9 @@ PASSIVE_ENERGY_BOUND = 1.05
 ACTIVE_ENERGY_BOUND = 10.0
 
 
-def _rigid_residual(x: np.ndarray, X: np.ndarray) -> np.ndarray:
-    xc = x - x.mean(axis=0)
-    Xc = X - X.mean(axis=0)
-    u, _, vt = np.linalg.svd(Xc.T @ xc)
-    sign = np.ones(x.shape[1])
-    sign[-1] = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return xc - Xc @ ((u * sign) @ vt)
-
-
 def shape_deviation(x: np.ndarray, X: np.ndarray, body: float) -> float:
     """RMS distance of ``x`` to the best proper rigid fit of ``X``, over ``body``."""
-    r = _rigid_residual(np.asarray(x), np.asarray(X))
+    r = rigid_residual(np.asarray(x), np.asarray(X))
     return float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) / body
 
 
