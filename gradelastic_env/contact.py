@@ -92,6 +92,7 @@ __all__ = [
     "CONTACT_PASSES",
     "DEPTH_TOLERANCE",
     "circle_contact",
+    "circle_contact_sides",
     "manipulator_substep_bound",
     "sphere_contact",
     "surface_triangles",
@@ -373,6 +374,58 @@ def circle_contact(
     force_out[0] = -ix / dt
     force_out[1] = -iy / dt
     return contacts
+
+
+@njit(cache=True)
+def circle_contact_sides(
+    x, v, inv_mass, sides, n_surface, center, velocity, radius, friction, dt, force_out
+):
+    """:func:`circle_contact` against ``sides``, every side of every element (2D), of
+    which the first ``n_surface`` are the surface edges.
+
+    The interior sides keep the circle out of the body when the surface elements
+    in front of it are squeezed flat (it then pushes the next layer instead of
+    getting between the layers). They can only be within reach when a surface
+    edge is, or when the circle is inside the body; otherwise (the usual case, the
+    circle away from the body) one scan of the surface edges decides it and the
+    interior sides are not looked at. Same arguments and result as
+    :func:`circle_contact`."""
+    cx = center[0]
+    cy = center[1]
+    rs = radius * (1.0 + DEPTH_TOLERANCE)
+    crossings = 0
+    for e in range(n_surface):
+        a = sides[e, 0]
+        b = sides[e, 1]
+        ax = x[a, 0]
+        ay = x[a, 1]
+        bx = x[b, 0]
+        by = x[b, 1]
+        if (ay > cy) != (by > cy):  # crossing number of a ray from the centre along +x
+            if ax + (cy - ay) * (bx - ax) / (by - ay) > cx:
+                crossings += 1
+        if min(ax, bx) > cx + rs or max(ax, bx) < cx - rs:
+            continue
+        if min(ay, by) > cy + rs or max(ay, by) < cy - rs:
+            continue
+        ex = bx - ax
+        ey = by - ay
+        l2 = ex * ex + ey * ey
+        t = 0.0
+        if l2 > 0.0:
+            t = min(max(((cx - ax) * ex + (cy - ay) * ey) / l2, 0.0), 1.0)
+        dx = ax + t * ex - cx
+        dy = ay + t * ey - cy
+        if dx * dx + dy * dy < rs * rs:
+            return circle_contact(x, v, inv_mass, sides, center, velocity, radius, friction,
+                                  dt, force_out)
+    if crossings % 2 == 1:  # inside the body
+        return circle_contact(x, v, inv_mass, sides, center, velocity, radius, friction, dt,
+                              force_out)
+    _check_args(radius, friction, dt)
+    force_out[0] = 0.0
+    force_out[1] = 0.0
+    return 0
 
 
 @njit(cache=True)

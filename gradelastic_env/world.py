@@ -24,8 +24,9 @@ Sub-step (``dt``) of one control step of ``T`` seconds::
     substeps = ceil(T / dt_max), dt = T / substeps
 
 Sub-step order: element forces (elastic + damping; plastic creep), per-vertex gather
-and ``v += dt a; x += dt v`` with table friction and the half-planes, then the
-manipulator moves by ``velocity · dt`` and its contact is resolved.
+and ``v += dt a; x += dt v`` with table friction and the half-planes, the surface's
+self-contact (2D, :mod:`gradelastic_env.self_contact`), then the manipulator moves by
+``velocity · dt`` and its contact is resolved.
 
 Divergence: every sub-step's elastic energy is checked (outside any fastmath code)
 against a blow-up bound, and positions/velocities are checked for finiteness after the
@@ -46,7 +47,13 @@ from numba import get_num_threads, njit, prange
 
 from . import contact as _contact_module
 from . import elastic as _elastic_module
-from .contact import circle_contact, manipulator_substep_bound, sphere_contact, surface_triangles
+from . import self_contact as _self_contact_module
+from .contact import (
+    circle_contact_sides,
+    manipulator_substep_bound,
+    sphere_contact,
+    surface_triangles,
+)
 from .elastic import (
     element_energy,
     element_energy_range,
@@ -60,6 +67,14 @@ from .elastic import (
     vertex_range_3d,
 )
 from .mesh import Mesh
+from .self_contact import (
+    CONSTRAINT_PASSES,
+    body_is_sound,
+    gate_energies,
+    opposite_entries,
+    self_contact_sweep,
+    surface_vertices_of,
+)
 
 __all__ = [
     "World",
@@ -78,6 +93,15 @@ __all__ = [
 # start by the same iterations, so it costs one element pass, not a full convergence;
 # its error is second order in the remaining angle.
 ROTATION_TOL = 1e-10
+
+# Self-contact (2D), in voxels: surface vertices keep SELF_CONTACT_THICKNESS from
+# the surface edges they face; the candidate list holds the pairs within
+# SELF_CONTACT_MARGIN and is renewed once the surface has moved (non-rigidly) by a
+# quarter of the difference; pairs closer than SELF_CONTACT_EXCLUDE at rest never
+# count. The thickness exceeds the manipulator's quarter voxel per sub-step.
+SELF_CONTACT_THICKNESS = 0.3
+SELF_CONTACT_MARGIN = 0.8
+SELF_CONTACT_EXCLUDE = 0.5
 
 
 class SimulationDiverged(RuntimeError):
@@ -163,7 +187,9 @@ class WorldState:
 
     ``positions, velocities (V, d)``; ``rotations (E, 1)`` 2D angle θ or ``(E, 4)`` 3D
     quaternion ``(w, x, y, z)`` (the warm start); ``rest_offsets (nnz, d)`` (changed by
-    plasticity); ``manipulator_position, manipulator_velocity (d,)``; ``time`` [s].
+    plasticity); ``manipulator_position, manipulator_velocity (d,)``; ``time`` [s];
+    ``tangled``: the self-contact is suspended until no element is inside out (see
+    :func:`gradelastic_env.self_contact.self_contact_substep`).
     """
 
     positions: np.ndarray
@@ -173,6 +199,7 @@ class WorldState:
     manipulator_position: np.ndarray
     manipulator_velocity: np.ndarray
     time: float
+    tangled: bool = False
 
     def copy(self) -> WorldState:
         return copy.deepcopy(self)
@@ -210,8 +237,10 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
              entry_force, elem_energy, vinc_offsets, vinc, damping, beta, plastic,
              yield_strain, creep_dt, cap, max_iter, tol, gravity, has_gravity, table_drag,
              table_friction, plane_normal, plane_offset, plane_friction, has_manip, center,
-             mvel, radius, mfriction, surface, force_step, force_sum, energy_limit, mass,
-             rot_scratch):
+             mvel, radius, mfriction, surface, n_surface, force_step, force_sum, energy_limit,
+             mass, rot_scratch, self_on, sc_gate, sc_pair_offsets, sc_pair_entries, rest,
+             sc_edges, sc_verts, sc_order, sc_keys, sc_ref, sc_cand, sc_status, sc_thickness,
+             sc_margin, sc_exclude):
     """Run ``n_sub`` sub-steps of length ``dt`` (serial); see :class:`World` for the arrays.
 
     Returns ``(done, energy, contacts, end_energy, finite, kinetic, potential, vmax)``:
@@ -252,9 +281,11 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
             vertex_range_3d(0, n_v, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
                             has_gravity, dt, table_drag, table_friction, plane_normal,
                             plane_offset, plane_friction)
-        if has_manip:
-            contacts = max(contacts, _manipulator(x, v, inv_mass, surface, center, mvel, radius,
-                                                  mfriction, dt, force_step, force_sum))
+        contacts = max(contacts, _contacts(
+            x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radius, mfriction, dt,
+            force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
+            sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
+            sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude))
     element_energy_range(0, n_el, x, offsets, verts, q, k, rot, rot_scratch,
                          max_iter, tol,
                          elem_energy)
@@ -269,7 +300,10 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
                       beta, plastic, yield_strain, creep_dt, cap, max_iter, tol, gravity,
                       has_gravity, table_drag, table_friction, plane_normal, plane_offset,
                       plane_friction, has_manip, center, mvel, radius, mfriction, surface,
-                      force_step, force_sum, energy_limit, mass, rot_scratch, threads):
+                      n_surface, force_step, force_sum, energy_limit, mass, rot_scratch, self_on,
+                      sc_gate, sc_pair_offsets, sc_pair_entries, rest,
+                      sc_edges, sc_verts, sc_order, sc_keys, sc_ref, sc_cand, sc_status,
+                      sc_thickness, sc_margin, sc_exclude, threads):
     """:func:`_advance` with the element and vertex passes split into one chunk per
     thread (``threads``, from ``numba.get_num_threads()``) in ``prange``.
 
@@ -315,9 +349,11 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
                 vertex_range_3d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, entry_force,
                                 gravity, has_gravity, dt, table_drag, table_friction,
                                 plane_normal, plane_offset, plane_friction)
-        if has_manip:
-            contacts = max(contacts, _manipulator(x, v, inv_mass, surface, center, mvel, radius,
-                                                  mfriction, dt, force_step, force_sum))
+        contacts = max(contacts, _contacts(
+            x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radius, mfriction, dt,
+            force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
+            sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
+            sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude))
     for c in prange(nc_el):
         element_energy_range(n_el * c // nc_el, n_el * (c + 1) // nc_el, x, offsets, verts,
                              q, k, rot, rot_scratch, max_iter, tol,
@@ -328,22 +364,71 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
 
 
 @njit(cache=True)
-def _manipulator(x, v, inv_mass, surface, center, mvel, radius, mfriction, dt, force_step,
-                 force_sum):
-    """Move the manipulator by ``mvel · dt`` and resolve its contact (serial: the
-    Gauss–Seidel sweep over the surface is sequential); accumulate its force."""
-    d = x.shape[1]
-    for a in range(d):
-        center[a] += dt * mvel[a]
-    if d == 2:
-        c = circle_contact(x, v, inv_mass, surface, center, mvel, radius, mfriction, dt,
-                           force_step)
+def _manipulator_contact(x, v, inv_mass, surface, n_surface, center, mvel, radius, mfriction,
+                         dt, force_step, force_sum):
+    """Resolve the manipulator's contact where it is (serial: the Gauss–Seidel sweep
+    over the surface is sequential); accumulate its force. 2D: ``surface`` holds
+    every element side, the ``n_surface`` surface edges first."""
+    if x.shape[1] == 2:
+        c = circle_contact_sides(x, v, inv_mass, surface, n_surface, center, mvel, radius,
+                                 mfriction, dt, force_step)
     else:
         c = sphere_contact(x, v, inv_mass, surface, center, mvel, radius, mfriction, dt,
                            force_step)
-    for a in range(d):
+    for a in range(x.shape[1]):
         force_sum[a] += force_step[a]
     return c
+
+
+@njit(cache=True)
+def _contacts(x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radius, mfriction,
+              dt, force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
+              sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
+              sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude):
+    """The sub-step's contacts: the manipulator moves by ``mvel · dt`` and its contact
+    is resolved; then, with ``self_on``, the body's constraints against itself
+    (:func:`gradelastic_env.self_contact.self_contact_sweep`) and the manipulator's
+    contact again, in turn, until a sweep of the constraints projects nothing (at
+    most ``CONSTRAINT_PASSES``), so that the step ends with the manipulator
+    resolved. Returns the largest number of edges (triangles) the manipulator
+    touched in one call."""
+    contacts = 0
+    if has_manip:
+        for a in range(x.shape[1]):
+            center[a] += dt * mvel[a]
+        contacts = _manipulator_contact(x, v, inv_mass, surface, n_surface, center, mvel,
+                                        radius, mfriction, dt, force_step, force_sum)
+    if self_on:
+        for _ in range(CONSTRAINT_PASSES):
+            projected = self_contact_sweep(x, v, inv_mass, offsets, verts, q, elem_energy,
+                                           sc_gate, sc_pair_offsets, sc_pair_entries, rest,
+                                           sc_edges, sc_verts, sc_order, sc_keys, sc_ref,
+                                           sc_cand, sc_status, sc_thickness, sc_margin,
+                                           sc_exclude)
+            if projected == 0:
+                break
+            if has_manip:
+                contacts = max(contacts, _manipulator_contact(
+                    x, v, inv_mass, surface, n_surface, center, mvel, radius, mfriction, dt,
+                    force_step, force_sum))
+    return contacts
+
+
+def element_sides(element_offsets: np.ndarray, element_vertices: np.ndarray,
+                  surface_edges: np.ndarray) -> np.ndarray:
+    """Every side ``(a, b)`` of every element, directed counter-clockwise round its
+    element (2D): first the surface edges (in the order of ``surface_edges``), then
+    every interior side twice, once per element."""
+    offsets = np.asarray(element_offsets, dtype=np.int64)
+    verts = np.asarray(element_vertices, dtype=np.int64)
+    nxt = np.arange(1, len(verts) + 1)
+    ends = offsets[1:] - 1
+    nxt[ends] = offsets[:-1]
+    sides = np.stack([verts, verts[nxt]], axis=1)
+    surface = np.asarray(surface_edges, dtype=np.int64).reshape(-1, 2)
+    on_surface = {(int(a), int(b)) for a, b in surface}
+    interior = np.array([(a, b) not in on_surface for a, b in sides.tolist()], dtype=bool)
+    return np.ascontiguousarray(np.concatenate([surface, sides[interior]]))
 
 
 def _tie_cache_to_callees(dispatcher, *modules) -> None:
@@ -366,9 +451,11 @@ def _tie_cache_to_callees(dispatcher, *modules) -> None:
         pass
 
 
-_tie_cache_to_callees(_advance, _elastic_module, _contact_module)
-_tie_cache_to_callees(_advance_parallel, _elastic_module, _contact_module)
-_tie_cache_to_callees(_manipulator, _contact_module)
+_tie_cache_to_callees(_advance, _elastic_module, _contact_module, _self_contact_module)
+_tie_cache_to_callees(_advance_parallel, _elastic_module, _contact_module,
+                      _self_contact_module)
+_tie_cache_to_callees(_manipulator_contact, _contact_module)
+_tie_cache_to_callees(_contacts, _contact_module, _self_contact_module)
 
 
 # ----------------------------------------------------------------------------------
@@ -398,6 +485,12 @@ class World:
             started; stops earlier once converged).
         manipulator: :class:`Manipulator` or ``None``.
         parallel: use the ``prange`` kernels (``NUMBA_NUM_THREADS`` sets the threads).
+        self_contact: keep the body from passing through itself: no element pressed
+            inside out, no surface vertex through a surface edge
+            (:mod:`gradelastic_env.self_contact`); ``None`` (default): on in 2D, off
+            in 3D, where it is not implemented (``True`` raises). In 2D the
+            manipulator is also resolved against every element side, not only the
+            surface (:func:`element_sides`), so it cannot get inside the body.
         energy_blowup: divergence when the elastic energy exceeds this factor times
             the energy scale of the step (see :meth:`energy_limit`).
     """
@@ -421,6 +514,7 @@ class World:
         manipulator: Manipulator | None = None,
         parallel: bool = False,
         energy_blowup: float = 1e3,
+        self_contact: bool | None = None,
     ):
         if not isinstance(mesh, Mesh):
             raise ValueError(f"mesh must be a gradelastic_env.mesh.Mesh, got {type(mesh)!r}")
@@ -485,6 +579,14 @@ class World:
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = parallel
         self.energy_blowup = _positive("energy_blowup", energy_blowup)
+        if self_contact is None:
+            self_contact = d == 2
+        if not isinstance(self_contact, bool):
+            raise ValueError(f"self_contact must be True, False or None, got {self_contact!r}")
+        if self_contact and d != 2:
+            raise ValueError("self_contact=True is implemented for 2D bodies only; "
+                             "use None or False in 3D")
+        self.self_contact = self_contact
 
         if manipulator is not None and not isinstance(manipulator, Manipulator):
             raise ValueError(f"manipulator must be a Manipulator or None, got {manipulator!r}")
@@ -499,10 +601,14 @@ class World:
             if f > 1.0:
                 raise ValueError(f"manipulator.step_fraction must be in (0, 1], got {f!r}")
             self._center = _vector("manipulator.position", manipulator.position, d)
-            self._surface = (np.ascontiguousarray(mesh.surface_edges, dtype=np.int64) if d == 2
+            self._surface = (element_sides(mesh.element_offsets, mesh.element_vertices,
+                                           mesh.surface_edges) if d == 2
                              else surface_triangles(mesh.surface_faces))
         else:
             self._surface = np.zeros((0, d), dtype=np.int64)
+        # 2D: the manipulator meets every element side, the surface edges first
+        self._n_surface = (len(mesh.surface_edges) if d == 2 and manipulator is not None
+                           else len(self._surface))
 
         # --- constant per-mesh arrays --------------------------------------------
         self._offsets = np.ascontiguousarray(mesh.element_offsets, dtype=np.int64)
@@ -539,6 +645,29 @@ class World:
         self._rot_scratch = np.empty((E, self._rot_width))
         self._force_step = np.zeros(d)
         self._force_sum = np.zeros(d)
+        # self-contact: broad-phase workspaces (empty when off)
+        h = mesh.voxel_size
+        self._sc_thickness = SELF_CONTACT_THICKNESS * h
+        self._sc_margin = SELF_CONTACT_MARGIN * h
+        self._sc_exclude = SELF_CONTACT_EXCLUDE * h
+        if self_contact:
+            self._sc_edges = np.ascontiguousarray(mesh.surface_edges, dtype=np.int64)
+            self._sc_verts = surface_vertices_of(self._sc_edges)
+            self._sc_pair_offsets, self._sc_pair_entries = opposite_entries(
+                mesh.rest_positions, self._offsets, self._verts)
+        else:
+            self._sc_edges = np.zeros((0, 2), dtype=np.int64)
+            self._sc_verts = np.zeros(0, dtype=np.int64)
+            self._sc_pair_offsets = np.zeros(mesh.n_elements + 1, dtype=np.int64)
+            self._sc_pair_entries = np.zeros((0, 3), dtype=np.int64)
+        self._sc_gate = gate_energies(self._k, self._offsets, self._q0)
+        n_s = len(self._sc_verts)
+        self._rest = np.ascontiguousarray(mesh.rest_positions, dtype=np.float64)
+        self._sc_order = np.arange(n_s, dtype=np.int64)
+        self._sc_keys = np.zeros(n_s)
+        self._sc_ref = np.zeros((n_s, 2))
+        self._sc_cand = np.zeros((4 * n_s + 16, 2), dtype=np.int64)
+        self._sc_status = np.zeros(4, dtype=np.int64)  # valid, count, overflows, tangled
         self._backup: WorldState | None = None
         # (elastic, kinetic, vmax) of the current state, as the last step's kernel
         # returned them; None after anything that changes the state from outside.
@@ -610,6 +739,7 @@ class World:
         self._mvel.fill(0.0)
         self.time = 0.0
         self._summary = None
+        self._sc_status[:] = 0
         self._sync_backup_rest_offsets()
 
     def _sync_backup_rest_offsets(self) -> None:
@@ -630,6 +760,7 @@ class World:
             manipulator_position=self._center.copy(),
             manipulator_velocity=self._mvel.copy(),
             time=float(self.time),
+            tangled=bool(self._sc_status[3]),
         )
 
     def set_state(self, state: WorldState) -> None:
@@ -650,6 +781,8 @@ class World:
             np.copyto(dst, src)
         self.time = float(state.time)
         self._summary = None
+        self._sc_status[:2] = 0
+        self._sc_status[3] = bool(state.tangled)
         if state is not self._backup:
             self._sync_backup_rest_offsets()
 
@@ -693,6 +826,11 @@ class World:
                 raise ValueError(f"velocities must be finite with shape {self._v.shape}")
             np.copyto(self._v, vel)
         self._summary = None
+        self._sc_status[:2] = 0
+        # a start with elements inside out must pass through itself to recover
+        self._sc_status[3] = self.self_contact and not body_is_sound(
+            self._x, self._offsets, self._verts, self._q, self._sc_pair_offsets,
+            self._sc_pair_entries)
 
     @property
     def manipulator_position(self) -> np.ndarray:
@@ -728,6 +866,12 @@ class World:
         return float(element_energy(self._x, self._offsets, self._verts, self._q, self._k,
                                     self._rot, self._rot_scratch,
                                     self.rotation_iterations, ROTATION_TOL))
+
+    @property
+    def collapse_energy(self) -> float:
+        """Elastic energy with every element collapsed to its centre,
+        ``Σ_e k_e/2 Σ_i |q_i|²``: the scale of any large deformation."""
+        return self._collapse_energy
 
     def kinetic_energy(self) -> float:
         return float(0.5 * np.sum(self._mass[:, None] * self._v**2))
@@ -794,6 +938,7 @@ class World:
             np.copyto(b.manipulator_position, self._center)
             np.copyto(b.manipulator_velocity, self._mvel)
             b.time = self.time
+            b.tangled = bool(self._sc_status[3])
         summary = self._summary
         if summary is None:  # the state was set from outside: measure it
             e0 = self.elastic_energy()
@@ -835,9 +980,16 @@ class World:
             m is not None, self._center, self._mvel,
             0.0 if m is None else float(m.radius),
             0.0 if m is None else float(m.friction),
-            self._surface, self._force_step, self._force_sum, limit, self._mass,
-            self._rot_scratch, *extra,
+            self._surface, self._n_surface, self._force_step, self._force_sum, limit,
+            self._mass,
+            self._rot_scratch, self.self_contact, self._sc_gate, self._sc_pair_offsets,
+            self._sc_pair_entries, self._rest, self._sc_edges,
+            self._sc_verts, self._sc_order, self._sc_keys, self._sc_ref, self._sc_cand, self._sc_status,
+            self._sc_thickness, self._sc_margin, self._sc_exclude, *extra,
         )
+        if self._sc_status[2]:  # a candidate list overflowed: room for twice as many
+            self._sc_cand = np.zeros((2 * len(self._sc_cand), 2), dtype=np.int64)
+            self._sc_status[:3] = 0
         reason = ""
         if not finite0:
             reason = "non-finite energy at the start of the step"

@@ -53,11 +53,15 @@ def test_fast_manipulator_on_stiff_body():
     assert r["recovered"]
 
 
-@pytest.mark.xfail(reason="known simulator limitation (issue 6 report): a circle pushed at "
-                   "or above the shear-wave speed of a soft body ploughs into it and the body "
-                   "ends in a twisted local minimum", strict=False)
-def test_fast_manipulator_on_soft_body_known_failure():
-    r = S.sweep_case("t", "manipulator", speed=50.0, stiffness=4.0, size=8, max_time=20.0)
+@pytest.mark.parametrize("speed,wall", [(1.0, False), (50.0, False), (50.0, True)])
+def test_fast_manipulator_on_soft_body(speed, wall):
+    # at and far above the body's shear-wave speed (1 body length/s): the circle
+    # must not get inside the body, which must not fold into a tangle it keeps
+    r = S.sweep_case("t", "manipulator", speed=speed, stiffness=4.0, size=8, wall=wall,
+                     max_time=20.0)
+    assert r["finite"]
+    assert r["penetrated_steps"] == 0
+    assert r["recovered"], r
     assert r["passed"]
 
 

@@ -135,7 +135,9 @@ def test_damping_and_manipulator_tighten_the_substep():
 @pytest.mark.parametrize("dim", [2, 3])
 def test_momentum_conserved_and_energy_bounded_without_damping(dim):
     rng = np.random.default_rng(1)
-    w = World(ball(dim), control_dt=0.02, rotation_iterations=8)
+    # the elastic model alone: the self-contact projections move positions without
+    # an impulse (as the manipulator's do), which keeps the momentum but not L
+    w = World(ball(dim), control_dt=0.02, rotation_iterations=8, self_contact=False)
     x = w.positions + 0.15 * rng.normal(size=w.positions.shape)
     v = rng.normal(size=x.shape)
     v -= v.mean(axis=0)
@@ -349,11 +351,13 @@ def test_plastic_body_keeps_a_dent_and_its_area():
               walls=[HalfPlane((-1.0, 0.0), -13.0, friction=0.3)],
               manipulator=Manipulator(radius=2.0, position=(-2.5, 6.0), max_speed=10.0))
     area0 = loop_signed_area(mesh.rest_positions, mesh.surface_loops()[0])
+    # a press 3.5 voxels deep; a deeper one squeezes the body flat against the wall,
+    # past the plastic cap, where the kept second moment no longer keeps the area
     w.manipulator_velocity = (10.0, 0.0)
-    for _ in range(30):
+    for _ in range(20):
         w.step()
     w.manipulator_velocity = (-10.0, 0.0)
-    for _ in range(15):
+    for _ in range(10):
         w.step()
     w.manipulator_velocity = (0.0, 0.0)
     for _ in range(50):
@@ -467,7 +471,9 @@ def test_rollback_restores_rest_offsets_set_from_outside_without_plasticity():
 
 
 def test_energy_blow_up_is_detected():
-    w = World(ball(2), control_dt=0.5)
+    # the bare integrator (the self-contact constraints hold the geometry together
+    # and delay the blow-up by a step)
+    w = World(ball(2), control_dt=0.5, self_contact=False)
     rng = np.random.default_rng(3)
     w.set_positions(w.positions + 0.01 * rng.normal(size=w.positions.shape))
     before = w.get_state()
@@ -489,7 +495,7 @@ def _unit_mass(mesh):
 def test_substep_bound_uses_the_actual_damping_rate():
     mesh = _unit_mass(build_mesh(make_shape("ball", 2, 64)))
     damping = 5.0
-    w = World(mesh, damping=damping, control_dt=1 / 30)
+    w = World(mesh, damping=damping, control_dt=1 / 30, self_contact=False)  # bare integrator
     share = mesh.density * mesh.element_volume / np.diff(mesh.element_offsets)
     rate = np.bincount(mesh.element_vertices, weights=share[mesh.entry_element]).max()
     assert rate > 50  # coarse elements: the damping rate per vertex is ≫ damping
