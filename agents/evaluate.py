@@ -171,6 +171,7 @@ def evaluate_run(run_dir, episodes=20, policy="trained", deterministic=False, vi
 
 def _print_table(rows, result, per_episode, log):
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     console = Console(highlight=False)
@@ -191,7 +192,7 @@ def _print_table(rows, result, per_episode, log):
             continue
         s.add_row(k, f"{v:.3f}" if isinstance(v, float) else str(v))
     for k, v in result.get("success_by_target", {}).items():
-        s.add_row(f"success[{k}]", f"{v:.3f}")
+        s.add_row(escape(f"success[{k}]"), f"{v:.3f}")  # not rich markup
     console.print(s)
 
 

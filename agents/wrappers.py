@@ -176,7 +176,7 @@ class ShapeFrame(gym.Wrapper):
         d = m - c
         dist = float(np.hypot(*d))
         e_in = -d / dist if dist > 1e-9 else np.array([1.0, 0.0])
-        e_around = np.array([-e_in[1], e_in[0]])
+        e_around = np.array([e_in[1], -e_in[0]])  # counter-clockwise round the body
         world = a[0] * e_in + a[1] * e_around
         obs, reward, terminated, truncated, info = self.env.step(world.astype(np.float32))
         self._last = obs

@@ -80,6 +80,15 @@ def _shape(name, value):
     raise SceneError(f"{name} must be {allowed}, got {value!r}")
 
 
+def _names(name, value):
+    """A non-empty list of strings (the kinds are checked by the task that reads them)."""
+    if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value or not all(
+        isinstance(v, str) and v for v in value
+    ):
+        raise SceneError(f"{name} must be a non-empty list of names, got {value!r}")
+    return tuple(value)
+
+
 # keyword -> validator; the YAML of a scene must give every one of them.
 VALIDATORS = {
     "shape": _shape,
@@ -103,6 +112,7 @@ VALIDATORS = {
     "plastic_creep": _non_negative,
     "plastic_cap": _non_negative,
     "success_threshold": _positive,
+    "targets": _names,
     "render_width": _int_at_least(16),
     "render_height": _int_at_least(16),
 }

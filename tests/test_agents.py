@@ -161,3 +161,24 @@ def test_target_step_ms_picks_a_budget():
     assert detail["us_per_vertex_step"] > 0
     with pytest.raises(ConfigError, match="target_step_ms"):
         budget_for_step_time("GradElastic/Push-v0", {}, 1e-6, log=lambda *a: None)
+
+
+def test_shape_frame_reads_the_action_relative_to_the_body():
+    import gymnasium as gym
+
+    import gradelastic_env  # noqa: F401
+    from agents.wrappers import ShapeFrame
+
+    env = ShapeFrame(gym.make("GradElastic/Shape-v0"))
+    base = env.unwrapped
+    env.reset(seed=0)
+    c = base.body_centre()
+    m0 = base.world.manipulator_position - c
+    env.step(np.array([1.0, 0.0], dtype=np.float32))  # +a_in: toward the body
+    m1 = base.world.manipulator_position - base.body_centre()
+    assert np.linalg.norm(m1) < np.linalg.norm(m0)
+    env.reset(seed=0)
+    env.step(np.array([0.0, 1.0], dtype=np.float32))  # +a_around: counter-clockwise
+    m2 = base.world.manipulator_position - base.body_centre()
+    assert m0[0] * m2[1] - m0[1] * m2[0] > 0
+

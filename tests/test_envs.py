@@ -216,6 +216,36 @@ def test_invalid_keywords_raise_value_error_naming_them(kwargs, match):
         gym.make("GradElastic/Push-v0", **kwargs)
 
 
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"targets": []}, "targets must be a non-empty list of names"),
+        ({"targets": "flat_0.5"}, "targets must be a non-empty list of names"),
+        ({"targets": ["blob"]}, "targets: unknown target 'blob'; allowed: ellipse_R"),
+        ({"targets": ["flat_x"]}, "targets: target 'flat_x' needs a number"),
+        ({"success_threshold": 1.5}, r"success_threshold is an IoU: it must be in \(0, 1\]"),
+    ],
+)
+def test_invalid_shape_keywords_name_them(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("GradElastic/Shape-v0", **kwargs)
+
+
+def test_shape_targets_keyword_sets_the_family():
+    from gradelastic_env.envs.shape import TARGETS
+
+    env = gym.make("GradElastic/Shape-v0").unwrapped
+    assert env.config["targets"] == TARGETS
+    seen = {env.reset(seed=s)[1]["target"] for s in range(40)}
+    assert seen == set(TARGETS)
+    hard = gym.make("GradElastic/Shape-v0", targets=["ellipse_1.4", "squeeze_0.7"]).unwrapped
+    seen = {hard.reset(seed=s)[1]["target"] for s in range(20)}
+    assert seen == {"ellipse_1.4", "squeeze_0.7"}
+    for s in range(10):  # every default target starts below the success threshold
+        _, info = env.reset(seed=s)
+        assert info["iou"] < env.config["success_threshold"] - 0.04
+
+
 def test_scene_keywords_reach_the_simulator():
     soft = gym.make("GradElastic/Push-v0").unwrapped
     stiff = gym.make("GradElastic/Push-v0", stiffness=400.0).unwrapped

@@ -5,16 +5,21 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
+from ..scene import SceneError
 from .base import TabletopEnv
 
-__all__ = ["ShapeEnv", "TARGETS", "target_outline", "outline_iou"]
+__all__ = ["ShapeEnv", "TARGETS", "HARD_TARGETS", "target_outline", "outline_iou"]
 
-# The target family, drawn uniformly at reset (see target_outline for the kinds).
-# Every target has the body's rest area, so plastic creep (which keeps the area)
-# can reach it. The undeformed disk starts at IoU ~0.81 / 0.82 / 0.79 / 0.78 with
-# them (40-element default mesh), below success_threshold (0.88); a scripted
-# "press where the body sticks out most" policy reaches 0.88 in 98% of episodes.
-TARGETS = ("ellipse_1.4", "flat_0.5", "squeeze_0.7", "dent_0.9")
+# The default target family (the ``targets`` keyword of configs/scenes/shape.yaml),
+# drawn uniformly at reset (see target_outline for the kinds). Every target has
+# the body's rest area, so plastic creep (which keeps the area) can reach it.
+# With the 40-element default mesh the undeformed disk starts at IoU ~0.78 /
+# 0.82 / 0.81 / 0.78 with them, below success_threshold (0.88), and a scripted
+# "press where the body sticks out most" policy reaches 0.88 in every episode.
+# The two-sided HARD_TARGETS start at 0.81 / 0.80 and need presses from opposite
+# sides in turn.
+TARGETS = ("flat_0.4", "flat_0.5", "dent_0.7", "dent_0.9")
+HARD_TARGETS = ("ellipse_1.4", "squeeze_0.7")
 OUTLINE_POINTS = 32
 RASTER = 48
 
@@ -113,12 +118,14 @@ class ShapeEnv(TabletopEnv):
     seen from above; a rigid circle driven by a velocity command presses it. Past
     a yield strain the body's rest shape creeps toward its deformed shape (keeping
     its area), so dents stay. The task is to shape the body into a target outline
-    drawn at every reset from a small family a single pusher can reach — an
-    ellipse of aspect ratio 1.4 (``ellipse_1.4``), a disk with one side flattened
-    (``flat_0.5``: cut by a chord at half its radius), a disk flattened on two
-    opposite sides (``squeeze_0.7``), a disk with a deep dent, a bean
-    (``dent_0.9``) — all of the body's area, at a random orientation. The target
-    is compared with the body's outline wherever the body is: the target is
+    drawn at every reset from a family a single pusher can reach, all of the
+    body's area and at a random orientation. The default family (``targets``)
+    asks for one-sided presses of two depths: a disk with one side flattened,
+    cut by a chord at 0.4 or 0.5 of its radius (``flat_0.4``, ``flat_0.5``), and
+    a disk with a dent, a bean (``dent_0.7``, ``dent_0.9``). Harder, two-sided
+    kinds are an ellipse (``ellipse_R``, aspect ratio ``R``) and a disk
+    flattened on two opposite sides (``squeeze_F``). The target is compared
+    with the body's outline wherever the body is: the target is
     centred on the body's centre of mass.
 
     ## Action Space
@@ -173,21 +180,36 @@ class ShapeEnv(TabletopEnv):
     ``arena_half_size``, ``render_width``, ``render_height``), plus
     ``plastic_yield`` (strain at which creep starts), ``plastic_creep`` (creep
     rate, 1/s), ``plastic_cap`` (largest relative change of an element's rest
-    shape) and ``success_threshold``; defaults from ``configs/scenes/shape.yaml``.
+    shape), ``success_threshold`` (an IoU in ``(0, 1]``) and ``targets`` (a
+    list of target kinds, see ``target_outline``: ``ellipse_R``, ``flat_F``,
+    ``squeeze_F``, ``dent_D``, ``bar``); defaults from
+    ``configs/scenes/shape.yaml``.
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``,
     ``diverged``, ``is_success``, ``iou``, ``target`` and the reward terms.
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version (default targets: one-sided presses; the first draft's
+      family also held ``ellipse_1.4`` and ``squeeze_0.7``).
     """
 
     scene_name = "shape"
-    task_keywords = ("plastic_yield", "plastic_creep", "plastic_cap", "success_threshold")
+    task_keywords = ("plastic_yield", "plastic_creep", "plastic_cap", "success_threshold", "targets")
     plastic = True
     success_bonus = 10.0
     iou_weight = 50.0
     contact_weight = 0.2
+
+    def __init__(self, render_mode: str | None = None, **kwargs):
+        super().__init__(render_mode=render_mode, **kwargs)
+        threshold = self.config["success_threshold"]
+        if threshold > 1.0:
+            raise SceneError(f"success_threshold is an IoU: it must be in (0, 1], got {threshold!r}")
+        for kind in self.config["targets"]:
+            try:
+                target_outline(kind, 1.0, 0.0, n=8)
+            except ValueError as exc:
+                raise SceneError(f"targets: {exc}") from None
 
     def _goal_size(self) -> int:
         return 2 * OUTLINE_POINTS
@@ -197,7 +219,8 @@ class ShapeEnv(TabletopEnv):
 
     def _sample_task(self) -> None:
         rng = self.np_random
-        self.target_kind = TARGETS[int(rng.integers(len(TARGETS)))]
+        targets = self.config["targets"]
+        self.target_kind = targets[int(rng.integers(len(targets)))]
         angle = float(rng.uniform(0.0, np.pi))
         self.set_target(target_outline(self.target_kind, self._rest_area(), angle))
         body = rng.uniform(-0.1, 0.1, size=2) * self._half
