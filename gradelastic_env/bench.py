@@ -44,14 +44,14 @@ def paper_mesh(mesh: Mesh, k: float = 10000.0) -> Mesh:
     return dataclasses.replace(plain, vertex_mass=ones)
 
 
-def _deformed_world(mesh: Mesh, parallel: bool, seed: int = 0):
+def _deformed_world(mesh: Mesh, parallel: bool, seed: int = 0, self_contact=None):
     """A world whose body starts slightly deformed and moving, so every element
     has work to do (rotations are extracted from non-trivial shapes)."""
     from .world import World
 
     # No damping: the paper's model has none, and it would tie the sub-step to the
     # density-lumped damping weights rather than to the unit masses of the setting.
-    world = World(mesh, parallel=parallel, control_dt=1.0 / 30.0)
+    world = World(mesh, parallel=parallel, control_dt=1.0 / 30.0, self_contact=self_contact)
     rng = np.random.default_rng(seed)
     x = np.asarray(mesh.rest_positions) * (1.0 + 0.02 * rng.standard_normal(mesh.dim))
     x = x + 0.05 * mesh.voxel_size * rng.standard_normal(x.shape)
@@ -60,9 +60,10 @@ def _deformed_world(mesh: Mesh, parallel: bool, seed: int = 0):
 
 
 def time_substeps(mesh: Mesh, parallel: bool, min_seconds: float = 0.3,
-                  substeps_per_call: int = 100) -> dict:
-    """Wall time per sub-step and per vertex-step of ``mesh``'s world."""
-    world = _deformed_world(mesh, parallel)
+                  substeps_per_call: int = 100, self_contact=None) -> dict:
+    """Wall time per sub-step and per vertex-step of ``mesh``'s world
+    (``self_contact``: the :class:`World`'s setting, ``None`` its default)."""
+    world = _deformed_world(mesh, parallel, self_contact=self_contact)
     dt = world.dt_max * 0.999
     control = substeps_per_call * dt
     world.step(control)  # compile / load the cache, warm the caches
@@ -139,7 +140,8 @@ def run_perf(quick: bool = False, log=print) -> dict:
 
     threads = _threads()
     out = {"threads": threads, "cpu": cpu_name(), "us_per_vertex_step": {},
-           "us_per_vertex_step_parallel": {}, "parallel_speedup": {}}
+           "us_per_vertex_step_parallel": {}, "parallel_speedup": {},
+           "us_per_vertex_step_no_self_contact": {}}
     for dim_key, meshes in PERF_MESHES.items():
         dim = 2 if dim_key == "2d" else 3
         out["us_per_vertex_step"][dim_key] = {}
@@ -154,10 +156,18 @@ def run_perf(quick: bool = False, log=print) -> dict:
             out["us_per_vertex_step"][dim_key][name] = serial["us_per_vertex_step"]
             out["us_per_vertex_step_parallel"][dim_key][name] = par["us_per_vertex_step"]
             out["parallel_speedup"][dim_key][name] = serial["us_per_substep"] / par["us_per_substep"]
+            extra = ""
+            if dim == 2:  # what the body's contact with itself (on by default) costs
+                numba.set_num_threads(1)
+                bare = time_substeps(mesh, parallel=False, min_seconds=0.1 if quick else 0.4,
+                                     self_contact=False)
+                out["us_per_vertex_step_no_self_contact"].setdefault(dim_key, {})[name] = (
+                    bare["us_per_vertex_step"])
+                extra = f", {bare['us_per_vertex_step']:.4f} on 1 thread without self-contact"
             log(f"{dim_key} {name:<20} {mesh.n_elements:>7} elements {mesh.n_vertices:>7} vertices  "
                 f"{serial['us_per_vertex_step']:.4f} us/vertex-step on 1 thread, "
                 f"{par['us_per_vertex_step']:.4f} on {threads} "
-                f"(x{out['parallel_speedup'][dim_key][name]:.2f})")
+                f"(x{out['parallel_speedup'][dim_key][name]:.2f}){extra}")
     # A large mesh, where threads pay off.
     big = paper_mesh(build_mesh(make_shape("ball", 3, 96 if not quick else 48)))
     numba.set_num_threads(1)

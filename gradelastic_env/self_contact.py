@@ -29,9 +29,9 @@ Array layout (``V`` vertices, ``S`` surface vertices, ``E`` surface edges,
 * ``rest (V, 2)`` — the mesh's rest positions (which surface pairs may touch);
 * ``surface_edges (E, 2) int64`` — directed with the material on the left (as in
   :mod:`gradelastic_env.contact`), outward normal ``(dy, -dx) / |b - a|``;
-* ``surface_vertices (S,) int64``; ``order (S,) int64``, ``keys (S,)``,
+* ``surface_vertices (S,) int64``; ``order (S, 2) int64``, ``keys (S, 2)``,
   ``reference (S, 2)`` — the broad phase's workspaces (surface vertices sorted
-  by ``x``; their positions when the candidates were listed);
+  by ``x`` and by ``y``; their positions when the candidates were listed);
 * ``candidates (C, 2) int64`` — ``(vertex, edge)`` pairs tested each sub-step.
 
 Constraints (position projections like the circle's contact, mass-weighted
@@ -56,8 +56,8 @@ by removing the velocity that violates them further):
    frictionless). A vertex behind the edge is on the material's side (across a
    thin part of the body) and is left alone. The pairs come from a Verlet list
    (:func:`list_candidates`): every surface vertex–edge pair within ``margin``,
-   found by a sweep over the vertices sorted by ``x`` (insertion sort: the
-   order barely changes between lists), except pairs closer than ``exclude`` at
+   found by a sweep over the vertices sorted along the edge's long axis
+   (insertion sorts: the order barely changes between lists), except pairs closer than ``exclude`` at
    rest (the edges at a vertex, and the separate vertices that voxels touching
    only at a corner put at one place). A pair's distance changes by at most
    twice the largest displacement of a surface vertex relative to their mean
@@ -197,27 +197,40 @@ def _segment_distance(px, py, ax, ay, bx, by):
 
 
 @njit(cache=True)
+def _sort_axis(x, surface_vertices, order, keys, axis):
+    """Insertion sort of ``order[:, axis]`` by the vertices' coordinate ``axis``
+    (nearly sorted already: the order barely changes between two lists)."""
+    n_s = surface_vertices.shape[0]
+    for i in range(n_s):
+        keys[i, axis] = x[surface_vertices[order[i, axis]], axis]
+    for i in range(1, n_s):
+        key = keys[i, axis]
+        o = order[i, axis]
+        j = i - 1
+        while j >= 0 and keys[j, axis] > key:
+            keys[j + 1, axis] = keys[j, axis]
+            order[j + 1, axis] = order[j, axis]
+            j -= 1
+        keys[j + 1, axis] = key
+        order[j + 1, axis] = o
+
+
+@njit(cache=True)
 def list_candidates(x, rest, surface_edges, surface_vertices, order, keys, reference,
                     margin, exclude, candidates):
     """List the ``(vertex, edge)`` pairs within ``margin`` (see the module docstring);
-    remember the surface positions in ``reference``. Returns ``(count, complete)``:
-    ``complete`` is False when ``candidates`` was too small for all of them."""
+    remember the surface positions in ``reference``. ``order, keys (S, 2)``: the
+    surface vertices sorted by ``x`` and by ``y``; each edge sweeps the band across
+    its own long axis (a vertical edge the vertices at its height: the surface
+    crosses that band in few places, while it runs along the edge through the
+    other). Returns ``(count, complete)``: ``complete`` is False when
+    ``candidates`` was too small for all of them."""
     n_s = surface_vertices.shape[0]
     for i in range(n_s):
         reference[i, 0] = x[surface_vertices[i], 0]
         reference[i, 1] = x[surface_vertices[i], 1]
-    for i in range(n_s):
-        keys[i] = x[surface_vertices[order[i]], 0]
-    for i in range(1, n_s):  # insertion sort by x: nearly sorted already
-        key = keys[i]
-        o = order[i]
-        j = i - 1
-        while j >= 0 and keys[j] > key:
-            keys[j + 1] = keys[j]
-            order[j + 1] = order[j]
-            j -= 1
-        keys[j + 1] = key
-        order[j + 1] = o
+    _sort_axis(x, surface_vertices, order, keys, 0)
+    _sort_axis(x, surface_vertices, order, keys, 1)
     cap = candidates.shape[0]
     count = 0
     complete = True
@@ -228,29 +241,31 @@ def list_candidates(x, rest, surface_edges, surface_vertices, order, keys, refer
         ay = x[a, 1]
         bx = x[b, 0]
         by = x[b, 1]
-        lo = min(ax, bx) - margin
-        hi = max(ax, bx) + margin
-        ylo = min(ay, by) - margin
-        yhi = max(ay, by) + margin
-        # first sorted vertex with x >= lo
+        axis = 0 if abs(bx - ax) >= abs(by - ay) else 1
+        other = 1 - axis
+        lo = min(x[a, axis], x[b, axis]) - margin
+        hi = max(x[a, axis], x[b, axis]) + margin
+        olo = min(x[a, other], x[b, other]) - margin
+        ohi = max(x[a, other], x[b, other]) + margin
+        # first sorted vertex with coordinate >= lo
         i0 = 0
         i1 = n_s
         while i0 < i1:
             mid = (i0 + i1) // 2
-            if keys[mid] < lo:
+            if keys[mid, axis] < lo:
                 i0 = mid + 1
             else:
                 i1 = mid
         j = i0
-        while j < n_s and keys[j] <= hi:
-            p = surface_vertices[order[j]]
+        while j < n_s and keys[j, axis] <= hi:
+            p = surface_vertices[order[j, axis]]
             j += 1
             if p == a or p == b:
                 continue
-            py = x[p, 1]
-            if py < ylo or py > yhi:
+            po = x[p, other]
+            if po < olo or po > ohi:
                 continue
-            dist, t, dx, dy = _segment_distance(x[p, 0], py, ax, ay, bx, by)
+            dist, t, dx, dy = _segment_distance(x[p, 0], x[p, 1], ax, ay, bx, by)
             if not dist < margin:
                 continue
             rdist, t, dx, dy = _segment_distance(rest[p, 0], rest[p, 1], rest[a, 0],
@@ -483,21 +498,20 @@ def keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices, q,
         hi = element_offsets[e + 1]
         n = hi - lo
         area = 0.0
+        cx = 0.0
+        cy = 0.0
         for k in range(lo, hi):
             j = k + 1 if k + 1 < hi else lo
             area += 0.5 * (q[k, 0] * q[j, 1] - q[k, 1] * q[j, 0])
+            cx += x[element_vertices[k], 0]
+            cy += x[element_vertices[k], 1]
+        cx /= n
+        cy /= n
         for k in range(lo, hi):
             j = k + 1 if k + 1 < hi else lo
             floor = _fan_floor(q, k, j, area)
             if floor == -np.inf:
                 continue
-            cx = 0.0  # the centre moves with every projection: recomputed
-            cy = 0.0
-            for m in range(lo, hi):
-                cx += x[element_vertices[m], 0]
-                cy += x[element_vertices[m], 1]
-            cx /= n
-            cy /= n
             i = element_vertices[k]
             jv = element_vertices[j]
             ax = x[i, 0] - cx
@@ -512,6 +526,13 @@ def keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices, q,
                                  floor, now, 0.5 * by, -0.5 * bx, -0.5 * ay, 0.5 * ax, 0.0,
                                  0.0):
                 projected += 1
+                cx = 0.0  # the centre moved with the vertices
+                cy = 0.0
+                for m in range(lo, hi):
+                    cx += x[element_vertices[m], 0]
+                    cy += x[element_vertices[m], 1]
+                cx /= n
+                cy /= n
         for r in range(pair_offsets[e], pair_offsets[e + 1]):
             kp = pair_entries[r, 0]
             ka = pair_entries[r, 1]

@@ -663,8 +663,8 @@ class World:
         self._sc_gate = gate_energies(self._k, self._offsets, self._q0)
         n_s = len(self._sc_verts)
         self._rest = np.ascontiguousarray(mesh.rest_positions, dtype=np.float64)
-        self._sc_order = np.arange(n_s, dtype=np.int64)
-        self._sc_keys = np.zeros(n_s)
+        self._sc_order = np.repeat(np.arange(n_s, dtype=np.int64)[:, None], 2, axis=1)
+        self._sc_keys = np.zeros((n_s, 2))
         self._sc_ref = np.zeros((n_s, 2))
         self._sc_cand = np.zeros((4 * n_s + 16, 2), dtype=np.int64)
         self._sc_status = np.zeros(4, dtype=np.int64)  # valid, count, overflows, tangled

@@ -17,7 +17,7 @@ policy_kwargs:
   net_arch: [64, 64]
   activation_fn: tanh
   log_std_init: -0.5
-total_timesteps: 1500000
+total_timesteps: 1200000
 seed: 0
 torch_threads: 1
 eval_freq: 100000

@@ -20,7 +20,7 @@ policy_kwargs:
   net_arch: [128, 128]
   activation_fn: tanh
   log_std_init: -0.5
-total_timesteps: 800000
+total_timesteps: 1000000
 seed: 0
 torch_threads: 1
 eval_freq: 100000
