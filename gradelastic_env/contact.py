@@ -378,7 +378,7 @@ def circle_contact(
 
 @njit(cache=True)
 def circle_contact_sides(
-    x, v, inv_mass, sides, n_surface, center, velocity, radius, friction, dt, force_out
+    x, v, inv_mass, sides, n_surface, near, center, velocity, radius, friction, dt, force_out
 ):
     """:func:`circle_contact` against ``sides``, every side of every element (2D), of
     which the first ``n_surface`` are the surface edges.
@@ -388,12 +388,17 @@ def circle_contact_sides(
     getting between the layers). They can only be within reach when a surface
     edge is, or when the circle is inside the body; otherwise (the usual case, the
     circle away from the body) one scan of the surface edges decides it and the
-    interior sides are not looked at. Same arguments and result as
-    :func:`circle_contact`."""
+    interior sides are not looked at. Otherwise the sides whose box comes within
+    the circle's are gathered into the workspace ``near (len(sides), 2)`` (in
+    their order, so the surface edges come first) and resolved as
+    :func:`circle_contact` does: its sweeps then run over those few, not over
+    every side of the mesh. Same arguments and result as :func:`circle_contact`."""
+    _check_args(radius, friction, dt)
     cx = center[0]
     cy = center[1]
     rs = radius * (1.0 + DEPTH_TOLERANCE)
     crossings = 0
+    reach = False
     for e in range(n_surface):
         a = sides[e, 0]
         b = sides[e, 1]
@@ -404,6 +409,8 @@ def circle_contact_sides(
         if (ay > cy) != (by > cy):  # crossing number of a ray from the centre along +x
             if ax + (cy - ay) * (bx - ax) / (by - ay) > cx:
                 crossings += 1
+        if reach:
+            continue
         if min(ax, bx) > cx + rs or max(ax, bx) < cx - rs:
             continue
         if min(ay, by) > cy + rs or max(ay, by) < cy - rs:
@@ -417,15 +424,24 @@ def circle_contact_sides(
         dx = ax + t * ex - cx
         dy = ay + t * ey - cy
         if dx * dx + dy * dy < rs * rs:
-            return circle_contact(x, v, inv_mass, sides, center, velocity, radius, friction,
-                                  dt, force_out)
-    if crossings % 2 == 1:  # inside the body
-        return circle_contact(x, v, inv_mass, sides, center, velocity, radius, friction, dt,
-                              force_out)
-    _check_args(radius, friction, dt)
-    force_out[0] = 0.0
-    force_out[1] = 0.0
-    return 0
+            reach = True
+    if not (reach or crossings % 2 == 1):  # away from the body
+        force_out[0] = 0.0
+        force_out[1] = 0.0
+        return 0
+    m = 0
+    for e in range(sides.shape[0]):
+        a = sides[e, 0]
+        b = sides[e, 1]
+        if min(x[a, 0], x[b, 0]) > cx + rs or max(x[a, 0], x[b, 0]) < cx - rs:
+            continue
+        if min(x[a, 1], x[b, 1]) > cy + rs or max(x[a, 1], x[b, 1]) < cy - rs:
+            continue
+        near[m, 0] = a
+        near[m, 1] = b
+        m += 1
+    return circle_contact(x, v, inv_mass, near[:m], center, velocity, radius, friction, dt,
+                          force_out)
 
 
 @njit(cache=True)

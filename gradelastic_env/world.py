@@ -237,7 +237,7 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
              entry_force, elem_energy, vinc_offsets, vinc, damping, beta, plastic,
              yield_strain, creep_dt, cap, max_iter, tol, gravity, has_gravity, table_drag,
              table_friction, plane_normal, plane_offset, plane_friction, has_manip, center,
-             mvel, radius, mfriction, surface, n_surface, force_step, force_sum, energy_limit,
+             mvel, radius, mfriction, surface, n_surface, near, force_step, force_sum, energy_limit,
              mass, rot_scratch, self_on, sc_gate, sc_pair_offsets, sc_pair_entries, rest,
              sc_edges, sc_verts, sc_order, sc_keys, sc_ref, sc_cand, sc_status, sc_thickness,
              sc_margin, sc_exclude):
@@ -282,7 +282,7 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
                             has_gravity, dt, table_drag, table_friction, plane_normal,
                             plane_offset, plane_friction)
         contacts = max(contacts, _contacts(
-            x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radius, mfriction, dt,
+            x, v, inv_mass, has_manip, surface, n_surface, near, center, mvel, radius, mfriction, dt,
             force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
             sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
             sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude))
@@ -300,7 +300,7 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
                       beta, plastic, yield_strain, creep_dt, cap, max_iter, tol, gravity,
                       has_gravity, table_drag, table_friction, plane_normal, plane_offset,
                       plane_friction, has_manip, center, mvel, radius, mfriction, surface,
-                      n_surface, force_step, force_sum, energy_limit, mass, rot_scratch, self_on,
+                      n_surface, near, force_step, force_sum, energy_limit, mass, rot_scratch, self_on,
                       sc_gate, sc_pair_offsets, sc_pair_entries, rest,
                       sc_edges, sc_verts, sc_order, sc_keys, sc_ref, sc_cand, sc_status,
                       sc_thickness, sc_margin, sc_exclude, threads):
@@ -350,7 +350,7 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
                                 gravity, has_gravity, dt, table_drag, table_friction,
                                 plane_normal, plane_offset, plane_friction)
         contacts = max(contacts, _contacts(
-            x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radius, mfriction, dt,
+            x, v, inv_mass, has_manip, surface, n_surface, near, center, mvel, radius, mfriction, dt,
             force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
             sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
             sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude))
@@ -364,14 +364,14 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
 
 
 @njit(cache=True)
-def _manipulator_contact(x, v, inv_mass, surface, n_surface, center, mvel, radius, mfriction,
-                         dt, force_step, force_sum):
+def _manipulator_contact(x, v, inv_mass, surface, n_surface, near, center, mvel, radius,
+                         mfriction, dt, force_step, force_sum):
     """Resolve the manipulator's contact where it is (serial: the Gauss–Seidel sweep
     over the surface is sequential); accumulate its force. 2D: ``surface`` holds
     every element side, the ``n_surface`` surface edges first."""
     if x.shape[1] == 2:
-        c = circle_contact_sides(x, v, inv_mass, surface, n_surface, center, mvel, radius,
-                                 mfriction, dt, force_step)
+        c = circle_contact_sides(x, v, inv_mass, surface, n_surface, near, center, mvel,
+                                 radius, mfriction, dt, force_step)
     else:
         c = sphere_contact(x, v, inv_mass, surface, center, mvel, radius, mfriction, dt,
                            force_step)
@@ -381,7 +381,7 @@ def _manipulator_contact(x, v, inv_mass, surface, n_surface, center, mvel, radiu
 
 
 @njit(cache=True)
-def _contacts(x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radius, mfriction,
+def _contacts(x, v, inv_mass, has_manip, surface, n_surface, near, center, mvel, radius, mfriction,
               dt, force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
               sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
               sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude):
@@ -396,8 +396,8 @@ def _contacts(x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radiu
     if has_manip:
         for a in range(x.shape[1]):
             center[a] += dt * mvel[a]
-        contacts = _manipulator_contact(x, v, inv_mass, surface, n_surface, center, mvel,
-                                        radius, mfriction, dt, force_step, force_sum)
+        contacts = _manipulator_contact(x, v, inv_mass, surface, n_surface, near, center,
+                                        mvel, radius, mfriction, dt, force_step, force_sum)
     if self_on:
         for _ in range(CONSTRAINT_PASSES):
             projected = self_contact_sweep(x, v, inv_mass, offsets, verts, q, elem_energy,
@@ -409,8 +409,8 @@ def _contacts(x, v, inv_mass, has_manip, surface, n_surface, center, mvel, radiu
                 break
             if has_manip:
                 contacts = max(contacts, _manipulator_contact(
-                    x, v, inv_mass, surface, n_surface, center, mvel, radius, mfriction, dt,
-                    force_step, force_sum))
+                    x, v, inv_mass, surface, n_surface, near, center, mvel, radius, mfriction,
+                    dt, force_step, force_sum))
     return contacts
 
 
@@ -609,6 +609,7 @@ class World:
         # 2D: the manipulator meets every element side, the surface edges first
         self._n_surface = (len(mesh.surface_edges) if d == 2 and manipulator is not None
                            else len(self._surface))
+        self._near = np.zeros_like(self._surface)  # the sides within the circle's reach
 
         # --- constant per-mesh arrays --------------------------------------------
         self._offsets = np.ascontiguousarray(mesh.element_offsets, dtype=np.int64)
@@ -980,7 +981,7 @@ class World:
             m is not None, self._center, self._mvel,
             0.0 if m is None else float(m.radius),
             0.0 if m is None else float(m.friction),
-            self._surface, self._n_surface, self._force_step, self._force_sum, limit,
+            self._surface, self._n_surface, self._near, self._force_step, self._force_sum, limit,
             self._mass,
             self._rot_scratch, self.self_contact, self._sc_gate, self._sc_pair_offsets,
             self._sc_pair_entries, self._rest, self._sc_edges,
