@@ -96,7 +96,6 @@ __all__ = [
     "resolve_self_contact",
     "self_contact_sweep",
     "surface_drift",
-    "surface_vertices_of",
 ]
 
 #: Most sweeps over the three constraints per sub-step.
@@ -111,11 +110,6 @@ _SLACK = 1e-3
 STRAIN_GATE = 0.05
 #: Fan triangles with less than this fraction of their element's rest area are free.
 _FAN_MIN_SHARE = 0.01
-
-
-def surface_vertices_of(surface_edges: np.ndarray) -> np.ndarray:
-    """The sorted distinct vertices of ``surface_edges``."""
-    return np.unique(np.asarray(surface_edges, dtype=np.int64)).astype(np.int64)
 
 
 def opposite_entries(rest_positions: np.ndarray, element_offsets: np.ndarray,

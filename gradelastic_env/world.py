@@ -73,7 +73,6 @@ from .self_contact import (
     gate_energies,
     opposite_entries,
     self_contact_sweep,
-    surface_vertices_of,
 )
 
 __all__ = [
@@ -653,7 +652,7 @@ class World:
         self._sc_exclude = SELF_CONTACT_EXCLUDE * h
         if self_contact:
             self._sc_edges = np.ascontiguousarray(mesh.surface_edges, dtype=np.int64)
-            self._sc_verts = surface_vertices_of(self._sc_edges)
+            self._sc_verts = np.ascontiguousarray(mesh.surface_vertices, dtype=np.int64)
             self._sc_pair_offsets, self._sc_pair_entries = opposite_entries(
                 mesh.rest_positions, self._offsets, self._verts)
         else:
