@@ -259,25 +259,21 @@ def _check_args(radius, friction, dt):
 
 
 @njit(cache=True)
-def _edge_geometry(x, surface_edges, e, cx, cy, r, rs):
-    """Contact geometry of edge ``e`` with the circle ``(c, r)``.
-
-    Returns ``(hit, t, nx, ny, depth)``: ``hit`` when the edge comes within the
-    touching skin ``rs`` of the centre *from its outward side*; ``t`` the
-    barycentric coordinate of the closest point ``p = (1 - t) x_a + t x_b``; ``n``
-    the unit normal from the centre towards ``p``; ``depth = r - |p - c|``.
-    """
-    a = surface_edges[e, 0]
-    b = surface_edges[e, 1]
+def _edge_within(x, edges, e, cx, cy, rs):
+    """Whether edge ``e`` comes within ``rs`` of ``c`` (from either side), with
+    ``(t, dx, dy)``: its closest point ``a + t (b - a)`` and ``closest - c``, and the
+    edge vector ``(ex, ey)`` and its squared length."""
+    a = edges[e, 0]
+    b = edges[e, 1]
     ax = x[a, 0]
     ay = x[a, 1]
     bx = x[b, 0]
     by = x[b, 1]
     # Cheap bound: the edge's box must reach into the circle's box.
     if min(ax, bx) > cx + rs or max(ax, bx) < cx - rs:
-        return False, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if min(ay, by) > cy + rs or max(ay, by) < cy - rs:
-        return False, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     ex = bx - ax
     ey = by - ay
     l2 = ex * ex + ey * ey
@@ -287,9 +283,23 @@ def _edge_geometry(x, surface_edges, e, cx, cy, r, rs):
         t = min(max(t, 0.0), 1.0)
     dx = ax + t * ex - cx  # centre -> closest point
     dy = ay + t * ey - cy
-    dist2 = dx * dx + dy * dy
-    if not dist2 < rs * rs:  # also skips NaN; divergence is the world's check
+    # also False for NaN; divergence is the world's check
+    return dx * dx + dy * dy < rs * rs, t, dx, dy, ex, ey, l2
+
+
+@njit(cache=True)
+def _edge_geometry(x, surface_edges, e, cx, cy, r, rs):
+    """Contact geometry of edge ``e`` with the circle ``(c, r)``.
+
+    Returns ``(hit, t, nx, ny, depth)``: ``hit`` when the edge comes within the
+    touching skin ``rs`` of the centre *from its outward side*; ``t`` the
+    barycentric coordinate of the closest point ``p = (1 - t) x_a + t x_b``; ``n``
+    the unit normal from the centre towards ``p``; ``depth = r - |p - c|``.
+    """
+    within, t, dx, dy, ex, ey, l2 = _edge_within(x, surface_edges, e, cx, cy, rs)
+    if not within:
         return False, 0.0, 0.0, 0.0, 0.0
+    dist2 = dx * dx + dy * dy
     dist = math.sqrt(dist2)
     if dist > _DEGENERATE * r:
         # Outward side: (c - p) · (ey, -ex) > 0. Behind the edge the centre is
@@ -409,22 +419,8 @@ def circle_contact_sides(
         if (ay > cy) != (by > cy):  # crossing number of a ray from the centre along +x
             if ax + (cy - ay) * (bx - ax) / (by - ay) > cx:
                 crossings += 1
-        if reach:
-            continue
-        if min(ax, bx) > cx + rs or max(ax, bx) < cx - rs:
-            continue
-        if min(ay, by) > cy + rs or max(ay, by) < cy - rs:
-            continue
-        ex = bx - ax
-        ey = by - ay
-        l2 = ex * ex + ey * ey
-        t = 0.0
-        if l2 > 0.0:
-            t = min(max(((cx - ax) * ex + (cy - ay) * ey) / l2, 0.0), 1.0)
-        dx = ax + t * ex - cx
-        dy = ay + t * ey - cy
-        if dx * dx + dy * dy < rs * rs:
-            reach = True
+        if not reach:
+            reach = _edge_within(x, sides, e, cx, cy, rs)[0]
     if not (reach or crossings % 2 == 1):  # away from the body
         force_out[0] = 0.0
         force_out[1] = 0.0

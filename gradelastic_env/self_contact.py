@@ -415,6 +415,23 @@ def body_is_sound(x, element_offsets, element_vertices, q, pair_offsets, pair_en
 
 
 @njit(cache=True)
+def _area_gradient(u, i, j, p, gix, giy, gjx, gjy, gpx, gpy, gx, gy):
+    """The area's gradient at vertex ``u`` (see :func:`_project_triangle`)."""
+    dx = -gx
+    dy = -gy
+    if u == i:
+        dx += gix
+        dy += giy
+    elif u == j:
+        dx += gjx
+        dy += gjy
+    elif u == p:
+        dx += gpx
+        dy += gpy
+    return dx, dy
+
+
+@njit(cache=True)
 def _project_triangle(x, v, inv_mass, element_vertices, lo, hi, i, j, p, use_centre, floor,
                       area, gix, giy, gjx, gjy, gpx, gpy):
     """Move the element's vertices along the gradient of a triangle's area so that it
@@ -435,17 +452,7 @@ def _project_triangle(x, v, inv_mass, element_vertices, lo, hi, i, j, p, use_cen
     rate = 0.0
     for m in range(lo, hi):
         u = element_vertices[m]
-        dx = -gx
-        dy = -gy
-        if u == i:
-            dx += gix
-            dy += giy
-        elif u == j:
-            dx += gjx
-            dy += gjy
-        elif u == p:
-            dx += gpx
-            dy += gpy
+        dx, dy = _area_gradient(u, i, j, p, gix, giy, gjx, gjy, gpx, gpy, gx, gy)
         wsum += inv_mass[u] * (dx * dx + dy * dy)
         rate += v[u, 0] * dx + v[u, 1] * dy
     if not wsum > 0.0:
@@ -454,17 +461,7 @@ def _project_triangle(x, v, inv_mass, element_vertices, lo, hi, i, j, p, use_cen
     mu = -rate / wsum if rate < 0.0 else 0.0
     for m in range(lo, hi):
         u = element_vertices[m]
-        dx = -gx
-        dy = -gy
-        if u == i:
-            dx += gix
-            dy += giy
-        elif u == j:
-            dx += gjx
-            dy += gjy
-        elif u == p:
-            dx += gpx
-            dy += gpy
+        dx, dy = _area_gradient(u, i, j, p, gix, giy, gjx, gjy, gpx, gpy, gx, gy)
         w = inv_mass[u]
         x[u, 0] += w * lam * dx
         x[u, 1] += w * lam * dy

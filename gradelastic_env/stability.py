@@ -208,12 +208,11 @@ def relax_case(name: str, group: str, *, dim: int = 2, size: int = 16, stiffness
 def sweep_case(name: str, group: str, *, speed: float, stiffness: float = 4.0,
                control_dt: float = 1.0 / 30.0, wall: bool = False, size: int = 16,
                max_time: float | None = None, table_friction: float = 1.0,
-               table_drag: float = 1.0, self_contact: bool | None = None) -> dict:
+               table_drag: float = 1.0) -> dict:
     """A circle of radius 0.15 moves at ``speed`` body lengths/s along +x through the
     body's place (table friction and drag, no gravity). ``wall``: a wall just behind
     the body, and the circle stops touching it, pinning the body as the environments'
-    arena can. The circle stops after its travel; the body must recover its shape.
-    ``self_contact``: passed to the :class:`World` (``None``: its default)."""
+    arena can. The circle stops after its travel; the body must recover its shape."""
     mesh = _ball(2, size, stiffness)
     X = np.asarray(mesh.rest_positions)
     body = float(np.max(np.ptp(X, axis=0)))
@@ -230,8 +229,7 @@ def sweep_case(name: str, group: str, *, speed: float, stiffness: float = 4.0,
     manip = Manipulator(radius=radius, position=(x_start, c[1]), max_speed=speed, friction=0.3)
     gamma = 4.0 * math.sqrt(stiffness)
     world = World(mesh, damping=gamma, table_friction=table_friction, table_drag=table_drag,
-                  walls=walls, manipulator=manip, control_dt=control_dt,
-                  self_contact=self_contact)
+                  walls=walls, manipulator=manip, control_dt=control_dt)
     travel = (x_stop - x_start) / speed
     retreat_at = travel + 0.2
 
