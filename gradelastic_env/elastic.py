@@ -63,6 +63,9 @@ __all__ = [
     "element_energy",
     "element_energy_range",
     "rest_determinants",
+    "shared_rotation",
+    "min_volume_ratio",
+    "rotation_gap",
     "state_summary",
     "n_chunks",
     "sum_energy",
@@ -209,14 +212,16 @@ def angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz):
 @njit(cache=True, fastmath=_CONTRACT)
 def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                     creep_dt, cap, store_angle):
+                     creep_dt, cap, store_angle, fixed_rotation):
     """Goals and forces of the 2D elements ``e0 <= e < e1`` (see :func:`element_pass`).
 
     ``store_angle``: write the angle θ = atan2(...) into ``rot``. The force itself
     uses ``(cos θ, sin θ)`` straight from ``A`` (one sqrt instead of atan2, cos and
     sin); θ is only needed as the state (and as the fallback of a degenerate element,
     where every angle is equally optimal), so a sub-step loop may store it on its
-    last sub-step only.
+    last sub-step only. ``fixed_rotation``: use the stored ``rot[e]`` as the element's
+    rotation instead of fitting it (the world's *tangled* state, in which every
+    element has the one rotation of :func:`shared_rotation`).
     """
     has_damp = damping > 0.0
     for e in range(e0, e1):
@@ -263,7 +268,7 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
         s_ = a10 - a01
         c_ = a00 + a11
         r_ = math.sqrt(s_ * s_ + c_ * c_)
-        if r_ <= _ANGLE_EPS * scale:
+        if fixed_rotation or r_ <= _ANGLE_EPS * scale:
             theta = rot[e, 0]
             cs = math.cos(theta)
             sn = math.sin(theta)
@@ -382,8 +387,9 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
 @njit(cache=True, fastmath=_CONTRACT)
 def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                     creep_dt, cap, max_iter, tol):
-    """Goals and forces of the 3D elements ``e0 <= e < e1`` (see :func:`element_pass`)."""
+                     creep_dt, cap, max_iter, tol, fixed_rotation):
+    """Goals and forces of the 3D elements ``e0 <= e < e1`` (see :func:`element_pass`;
+    ``fixed_rotation`` as in :func:`element_range_2d`)."""
     has_damp = damping > 0.0
     for e in range(e0, e1):
         o0 = offsets[e]
@@ -446,7 +452,7 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
             entry_force[j, 2] = pz
         qw, qx, qy, qz = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22,
                                              rot[e, 0], rot[e, 1], rot[e, 2], rot[e, 3],
-                                             max_iter, tol)
+                                             0 if fixed_rotation else max_iter, tol)
         rot[e, 0] = qw
         rot[e, 1] = qx
         rot[e, 2] = qy
@@ -655,11 +661,11 @@ def element_pass(x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot, entr
     if x.shape[1] == 2:
         element_range_2d(0, n, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                          entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                         creep_dt, cap, True)
+                         creep_dt, cap, True, False)
     else:
         element_range_3d(0, n, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                          entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                         creep_dt, cap, max_iter, tol)
+                         creep_dt, cap, max_iter, tol, False)
     return sum_energy(elem_energy)
 
 
@@ -677,11 +683,11 @@ def _element_pass_chunks(threads, x, v, offsets, verts, q, q0, k, mass_share, re
         if two:
             element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
                              rot, entry_force, elem_energy, damping, beta, plastic,
-                             yield_strain, creep_dt, cap, True)
+                             yield_strain, creep_dt, cap, True, False)
         else:
             element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
                              rot, entry_force, elem_energy, damping, beta, plastic,
-                             yield_strain, creep_dt, cap, max_iter, tol)
+                             yield_strain, creep_dt, cap, max_iter, tol, False)
     return sum_energy(elem_energy)
 
 
@@ -702,9 +708,10 @@ def element_pass_parallel(x, v, offsets, verts, q, q0, k, mass_share, rest_det, 
 
 @njit(cache=True)
 def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
-                         elem_energy):
+                         elem_energy, fixed_rotation):
     """Elastic energy of the elements ``e0 <= e < e1`` into ``elem_energy`` (see
-    :func:`element_energy`; only ``rot_scratch`` and ``elem_energy`` are written)."""
+    :func:`element_energy`; only ``rot_scratch`` and ``elem_energy`` are written).
+    ``fixed_rotation``: with the stored rotations ``rot`` as they are (not fitted)."""
     d = x.shape[1]
     for e in range(e0, e1):
         o0 = offsets[e]
@@ -730,7 +737,8 @@ def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_
                 a10 += py * q[j, 0]
                 a11 += py * q[j, 1]
                 scale += q[j, 0] * q[j, 0] + q[j, 1] * q[j, 1] + px * px + py * py
-            theta = rotation_2d(a00, a01, a10, a11, rot[e, 0], scale)
+            theta = rot[e, 0] if fixed_rotation else rotation_2d(a00, a01, a10, a11,
+                                                                 rot[e, 0], scale)
             rot_scratch[e, 0] = theta
             cs = math.cos(theta)
             sn = math.sin(theta)
@@ -756,7 +764,8 @@ def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_
                 a22 += pz * q[j, 2]
             qw, qx, qy, qz = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21,
                                                  a22, rot[e, 0], rot[e, 1], rot[e, 2],
-                                                 rot[e, 3], max_iter, tol)
+                                                 rot[e, 3],
+                                                 0 if fixed_rotation else max_iter, tol)
             rot_scratch[e, 0] = qw
             rot_scratch[e, 1] = qx
             rot_scratch[e, 2] = qy
@@ -774,8 +783,10 @@ def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_
 
 
 @njit(cache=True)
-def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol):
-    """Elastic energy ``Σ_e k_e/2 Σ_i |x_i - g_i|²`` without touching any state.
+def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
+                   fixed_rotation=False):
+    """Elastic energy ``Σ_e k_e/2 Σ_i |x_i - g_i|²`` without touching any state
+    (``fixed_rotation``: with the rotations ``rot`` as they are, not fitted).
 
     ``rot`` is only read (copied into the workspace ``rot_scratch (E, r)``, where the
     3D iteration is warm-started and converged), so calling it for a report does not
@@ -785,7 +796,8 @@ def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol):
     """
     n = offsets.shape[0] - 1
     out = np.empty(n)
-    element_energy_range(0, n, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol, out)
+    element_energy_range(0, n, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol, out,
+                         fixed_rotation)
     return sum_energy(out)
 
 
@@ -798,6 +810,136 @@ def rest_determinants(offsets, q):
         out[e] = _covariance_det(offsets[e], offsets[e + 1], q)
     return out
 
+
+# ----------------------------------------------------------------------------------
+# Tangled starts: one rotation shared by every element
+# ----------------------------------------------------------------------------------
+# A state placed from outside with elements inside out or collapsed (a mirrored,
+# flat or scrambled start) can relax, when every element fits its own rotation, into
+# a state that is a local minimum of the model's energy without being the rest
+# shape: a coarse 3D ball (8 voxels across) settles twisted by ~150° from one side
+# to the other, a 2D disk (16 across) half its size away from it. With one rotation
+# R shared by all elements, the energy E(x) = min_R Σ_e k_e/2 Σ_j |p_j - R q_j|² has
+# no such minimum: for the R of a local minimum x*, Σ_e k_e/2 Σ_j |p_j - R q_j|² is
+# a convex quadratic in x with a local, hence global, minimum at x*, and its global
+# minimum is 0 (the rest shape turned by R). The world runs a tangled start with the
+# shared rotation until every element's own rotation agrees with it (World.tangled).
+
+
+@njit(cache=True)
+def _fit(x, verts, o0, o1, q):
+    """``A = Σ_j p_j q_jᵀ`` of entries ``o0:o1`` (``p`` about their mean), as a 3x3
+    tuple (the third row and column are 0 in 2D)."""
+    d = x.shape[1]
+    inv_n = 1.0 / (o1 - o0)
+    c0 = c1 = c2 = 0.0
+    for j in range(o0, o1):
+        c0 += x[verts[j], 0]
+        c1 += x[verts[j], 1]
+        if d == 3:
+            c2 += x[verts[j], 2]
+    c0 *= inv_n
+    c1 *= inv_n
+    c2 *= inv_n
+    a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+    for j in range(o0, o1):
+        p0 = x[verts[j], 0] - c0
+        p1 = x[verts[j], 1] - c1
+        a00 += p0 * q[j, 0]
+        a01 += p0 * q[j, 1]
+        a10 += p1 * q[j, 0]
+        a11 += p1 * q[j, 1]
+        if d == 3:
+            p2 = x[verts[j], 2] - c2
+            a02 += p0 * q[j, 2]
+            a12 += p1 * q[j, 2]
+            a20 += p2 * q[j, 0]
+            a21 += p2 * q[j, 1]
+            a22 += p2 * q[j, 2]
+    return a00, a01, a02, a10, a11, a12, a20, a21, a22
+
+
+@njit(cache=True)
+def shared_rotation(x, offsets, verts, q, k, rot, max_iter, tol):
+    """The one rotation minimising ``Σ_e k_e/2 Σ_j |p_j - R q_j|²`` over all elements
+    (the rotation of ``Σ_e k_e A_e``), written into every row of ``rot``; warm-started
+    from ``rot[0]`` in 3D (at most ``max_iter`` iterations down to ``tol``). With it
+    the elements' net torque is zero, so angular momentum is kept."""
+    n = offsets.shape[0] - 1
+    b00 = b01 = b02 = b10 = b11 = b12 = b20 = b21 = b22 = 0.0
+    for e in range(n):
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = _fit(x, verts, offsets[e],
+                                                           offsets[e + 1], q)
+        ke = k[e]
+        b00 += ke * a00
+        b01 += ke * a01
+        b02 += ke * a02
+        b10 += ke * a10
+        b11 += ke * a11
+        b12 += ke * a12
+        b20 += ke * a20
+        b21 += ke * a21
+        b22 += ke * a22
+    if x.shape[1] == 2:
+        scale = abs(b00) + abs(b01) + abs(b10) + abs(b11)
+        theta = rotation_2d(b00, b01, b10, b11, rot[0, 0], scale)
+        for e in range(n):
+            rot[e, 0] = theta
+        return
+    qw, qx, qy, qz = extract_rotation_3d(b00, b01, b02, b10, b11, b12, b20, b21, b22,
+                                         rot[0, 0], rot[0, 1], rot[0, 2], rot[0, 3],
+                                         max_iter, tol)
+    for e in range(n):
+        rot[e, 0] = qw
+        rot[e, 1] = qx
+        rot[e, 2] = qy
+        rot[e, 3] = qz
+
+
+@njit(cache=True)
+def min_volume_ratio(x, offsets, verts, q):
+    """Smallest ``det A_e / det Σ_j q_j q_jᵀ`` over the elements: the area (volume)
+    ratio of each element's linear fit, negative for an element inside out."""
+    worst = np.inf
+    for e in range(offsets.shape[0] - 1):
+        o0 = offsets[e]
+        o1 = offsets[e + 1]
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = _fit(x, verts, o0, o1, q)
+        if x.shape[1] == 2:
+            det = a00 * a11 - a01 * a10
+        else:
+            det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
+                   + a02 * (a10 * a21 - a11 * a20))
+        rd = _covariance_det(o0, o1, q)
+        if rd > 0.0 and det / rd < worst:
+            worst = det / rd
+    return worst
+
+
+@njit(cache=True)
+def rotation_gap(x, offsets, verts, q, rot, max_iter, tol):
+    """Largest angle [rad] between an element's own fitted rotation (3D: iterated
+    from ``rot[e]``) and the stored ``rot[e]``; ``π`` for a 2D element whose
+    rotation is undefined. ``rot`` is only read."""
+    worst = 0.0
+    for e in range(offsets.shape[0] - 1):
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = _fit(x, verts, offsets[e],
+                                                           offsets[e + 1], q)
+        if x.shape[1] == 2:
+            s = a10 - a01
+            c = a00 + a11
+            if s == 0.0 and c == 0.0:
+                return math.pi
+            gap = abs((math.atan2(s, c) - rot[e, 0] + math.pi) % (2.0 * math.pi) - math.pi)
+        else:
+            qw, qx, qy, qz = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21,
+                                                 a22, rot[e, 0], rot[e, 1], rot[e, 2],
+                                                 rot[e, 3], max_iter, tol)
+            dot = abs(qw * rot[e, 0] + qx * rot[e, 1] + qy * rot[e, 2] + qz * rot[e, 3])
+            gap = 2.0 * math.acos(min(1.0, dot))
+        if gap > worst:
+            worst = gap
+    return worst
 
 
 # ----------------------------------------------------------------------------------

@@ -71,9 +71,9 @@ until a sweep projects nothing (at most ``CONSTRAINT_PASSES`` per sub-step): one
 sweep leaves each kind undoing part of what the others did. A start with
 elements turned inside out on purpose (a mirrored or scrambled body) must pass
 through itself to recover: the world marks it *tangled*, and nothing here acts
-until every fan and opposite-side triangle is back above its floor
-(:func:`body_is_sound`). Fan and opposite-side triangles of (nearly) zero rest
-area — a corner of an L-shaped or bar element collinear with its neighbours'
+until it is untangled, with every fan and opposite-side triangle back above its
+floor (:func:`body_is_sound`; ``World.tangled``). Fan and opposite-side
+triangles of (nearly) zero rest area — a corner of an L-shaped or bar element collinear with its neighbours'
 mean — are not constrained.
 """
 
@@ -563,15 +563,12 @@ def self_contact_sweep(x, v, inv_mass, element_offsets, element_vertices, q, ele
     ``status = [valid, count, overflows, tangled]``: ``valid == 0`` asks for a new
     candidate list (the caller sets it after moving the state), ``count`` is the
     list's length, ``overflows`` counts lists that did not fit into ``candidates``,
-    ``tangled != 0`` suspends everything until :func:`body_is_sound` (the caller
-    sets it for a start with elements inside out). Returns the number of
-    triangles and surface pairs projected."""
+    ``tangled != 0`` suspends everything (the world sets it for a start with
+    elements inside out and clears it, with ``valid``, once the body is sound again:
+    ``World.tangled``). Returns the number of triangles and surface pairs
+    projected."""
     if status[3] != 0:
-        if not body_is_sound(x, element_offsets, element_vertices, q, pair_offsets,
-                             pair_entries):
-            return 0
-        status[3] = 0
-        status[0] = 0
+        return 0
     projected = keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices, q,
                                        elem_energy, gate_energy, pair_offsets, pair_entries)
     if status[0] == 0 or 2.0 * surface_drift(x, surface_vertices, reference) > margin - thickness:

@@ -31,7 +31,9 @@ gradational mesh):
   the circle's centre is ever inside the body's outline (``penetrated_steps``);
 * ``start`` — mirrored (inside out), squashed flat (zero height) and randomly
   scrambled starts, 2D and 3D (ball 8 across; the scrambled 3D start also at full
-  resolution and on a ball 16 across);
+  resolution and on a ball 16 across). These starts are *tangled*
+  (:attr:`~gradelastic_env.world.World.tangled`): they relax with one shared
+  rotation, and their energy is measured with it, until untangled;
 * ``extreme`` — ``E = 1e6`` with ``control_dt = 1/10`` and a 50 body lengths/s
   manipulator together (free and pinned);
 * ``env`` — random-action rollouts of every registered id (10⁵ steps, ``quick``: 2000;

@@ -59,8 +59,11 @@ from .elastic import (
     element_energy_range,
     element_range_2d,
     element_range_3d,
+    min_volume_ratio,
     n_chunks,
     rest_determinants,
+    rotation_gap,
+    shared_rotation,
     state_summary,
     sum_energy,
     vertex_range_2d,
@@ -101,6 +104,19 @@ ROTATION_TOL = 1e-10
 SELF_CONTACT_THICKNESS = 0.3
 SELF_CONTACT_MARGIN = 0.8
 SELF_CONTACT_EXCLUDE = 0.5
+
+# Tangled starts (see elastic.shared_rotation): a state set from outside is tangled
+# when an element's linear fit keeps less than TANGLED_VOLUME_FLOOR of its rest
+# area (volume) or is inside out (2D with self-contact: also while a fan triangle is
+# below its floor). It then relaxes with one rotation shared by all elements, which
+# cannot come to rest anywhere but at the rest shape, and is untangled once no
+# element is below the floor and every element's own rotation is within
+# TANGLED_ANGLE of the shared one: from there on each element fits its own again.
+# SHARED_ROTATION_ITERATIONS bounds the shared rotation's warm-started iteration (3D:
+# one 3x3 matrix, so converging it fully costs next to nothing).
+TANGLED_VOLUME_FLOOR = 0.1
+TANGLED_ANGLE = math.radians(10.0)
+SHARED_ROTATION_ITERATIONS = 200
 
 
 class SimulationDiverged(RuntimeError):
@@ -187,8 +203,9 @@ class WorldState:
     ``positions, velocities (V, d)``; ``rotations (E, 1)`` 2D angle θ or ``(E, 4)`` 3D
     quaternion ``(w, x, y, z)`` (the warm start); ``rest_offsets (nnz, d)`` (changed by
     plasticity); ``manipulator_position, manipulator_velocity (d,)``; ``time`` [s];
-    ``tangled``: the self-contact is suspended until no element is inside out (see
-    :func:`gradelastic_env.self_contact.self_contact_substep`).
+    ``tangled``: a start set from outside with elements inside out or collapsed,
+    still relaxing with one shared rotation and without self-contact (see
+    :attr:`World.tangled`).
     """
 
     positions: np.ndarray
@@ -260,15 +277,22 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
     n_v = x.shape[0]
     energy = 0.0
     contacts = 0
+    # tangled: one shared rotation, neither the linear-fit blend nor plastic creep
+    tangled = sc_status[3] != 0
+    if tangled:
+        beta = 0.0
+        plastic = False
     for s in range(n_sub):
+        if tangled:
+            shared_rotation(x, offsets, verts, q, k, rot, SHARED_ROTATION_ITERATIONS, tol)
         if two:
             element_range_2d(0, n_el, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
                              rot, entry_force, elem_energy, damping, beta, plastic,
-                             yield_strain, creep_dt, cap, s == n_sub - 1)
+                             yield_strain, creep_dt, cap, s == n_sub - 1, tangled)
         else:
             element_range_3d(0, n_el, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
                              rot, entry_force, elem_energy, damping, beta, plastic,
-                             yield_strain, creep_dt, cap, max_iter, tol)
+                             yield_strain, creep_dt, cap, max_iter, tol, tangled)
         energy = sum_energy(elem_energy)
         if not energy <= energy_limit:  # NaN fails this comparison too
             return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
@@ -285,9 +309,10 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
             force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
             sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
             sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude))
-    element_energy_range(0, n_el, x, offsets, verts, q, k, rot, rot_scratch,
-                         max_iter, tol,
-                         elem_energy)
+    if tangled:
+        shared_rotation(x, offsets, verts, q, k, rot, SHARED_ROTATION_ITERATIONS, tol)
+    element_energy_range(0, n_el, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
+                         elem_energy, tangled)
     end_energy = sum_energy(elem_energy)
     finite, kinetic, potential, vmax = state_summary(x, v, mass, gravity, has_gravity)
     return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax
@@ -321,19 +346,25 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
     nc_v = n_chunks(n_v, threads)
     energy = 0.0
     contacts = 0
+    tangled = sc_status[3] != 0
+    if tangled:
+        beta = 0.0
+        plastic = False
     for s in range(n_sub):
         last = s == n_sub - 1
+        if tangled:
+            shared_rotation(x, offsets, verts, q, k, rot, SHARED_ROTATION_ITERATIONS, tol)
         for c in prange(nc_el):
             lo = n_el * c // nc_el
             hi = n_el * (c + 1) // nc_el
             if two:
                 element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share,
                                  rest_det, rot, entry_force, elem_energy, damping, beta,
-                                 plastic, yield_strain, creep_dt, cap, last)
+                                 plastic, yield_strain, creep_dt, cap, last, tangled)
             else:
                 element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share,
                                  rest_det, rot, entry_force, elem_energy, damping, beta,
-                                 plastic, yield_strain, creep_dt, cap, max_iter, tol)
+                                 plastic, yield_strain, creep_dt, cap, max_iter, tol, tangled)
         energy = sum_energy(elem_energy)
         if not energy <= energy_limit:
             return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
@@ -353,10 +384,11 @@ def _advance_parallel(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_
             force_step, force_sum, self_on, offsets, verts, q, elem_energy, sc_gate,
             sc_pair_offsets, sc_pair_entries, rest, sc_edges, sc_verts, sc_order, sc_keys,
             sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude))
+    if tangled:
+        shared_rotation(x, offsets, verts, q, k, rot, SHARED_ROTATION_ITERATIONS, tol)
     for c in prange(nc_el):
         element_energy_range(n_el * c // nc_el, n_el * (c + 1) // nc_el, x, offsets, verts,
-                             q, k, rot, rot_scratch, max_iter, tol,
-                             elem_energy)
+                             q, k, rot, rot_scratch, max_iter, tol, elem_energy, tangled)
     end_energy = sum_energy(elem_energy)
     finite, kinetic, potential, vmax = state_summary(x, v, mass, gravity, has_gravity)
     return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax
@@ -813,7 +845,9 @@ class World:
 
     def set_positions(self, positions, velocities=None) -> None:
         """Place the vertices (e.g. a deformed or inverted start); velocities default
-        to zero. Rotations keep their warm start."""
+        to zero. Rotations keep their warm start, unless the start is tangled (an
+        element inside out or collapsed): then it relaxes with one shared rotation
+        until it is untangled (:attr:`tangled`)."""
         x = np.asarray(positions, dtype=np.float64)
         if x.shape != self._x.shape or not np.all(np.isfinite(x)):
             raise ValueError(f"positions must be finite with shape {self._x.shape}")
@@ -827,10 +861,45 @@ class World:
             np.copyto(self._v, vel)
         self._summary = None
         self._sc_status[:2] = 0
-        # a start with elements inside out must pass through itself to recover
-        self._sc_status[3] = self.self_contact and not body_is_sound(
+        self._sc_status[3] = self._is_tangled()
+        if self._sc_status[3]:
+            shared_rotation(self._x, self._offsets, self._verts, self._q, self._k, self._rot,
+                            SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
+
+    def _is_tangled(self) -> bool:
+        """Whether the current state is a tangled start (TANGLED_VOLUME_FLOOR): an
+        element inside out or collapsed, or (2D with self-contact) a fan triangle
+        below its floor."""
+        if min_volume_ratio(self._x, self._offsets, self._verts, self._q) < TANGLED_VOLUME_FLOOR:
+            return True
+        return bool(self.self_contact) and not body_is_sound(
             self._x, self._offsets, self._verts, self._q, self._sc_pair_offsets,
             self._sc_pair_entries)
+
+    @property
+    def tangled(self) -> bool:
+        """Whether the body is relaxing from a tangled start: a state set from outside
+        (:meth:`set_positions`) with an element inside out or collapsed to below
+        ``TANGLED_VOLUME_FLOOR`` of its rest area (volume). Each element fitting its
+        own rotation, such a start can settle in a local minimum of the model's
+        energy that is not the rest shape (a coarse 3D ball twisted end to end); so
+        until no element is below the floor and each element's own rotation is
+        within ``TANGLED_ANGLE`` of it, every element has the one rotation that
+        minimises the body's energy (:func:`gradelastic_env.elastic.shared_rotation`:
+        momentum and angular momentum are kept, and the only resting state is the
+        rest shape), the linear-fit blend and plastic creep are off, and so is the
+        self-contact, since the body must pass through itself to recover."""
+        return bool(self._sc_status[3])
+
+    def _update_tangled(self) -> None:
+        """After a step: untangle once no element is below the floor and every
+        element's own rotation agrees with the shared one (see :attr:`tangled`)."""
+        gap = rotation_gap(self._x, self._offsets, self._verts, self._q, self._rot,
+                           SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
+        if gap <= TANGLED_ANGLE and not self._is_tangled():
+            self._sc_status[3] = 0
+            self._sc_status[0] = 0  # a new self-contact candidate list
+            self._summary = None  # the energy changes model: measure it again
 
     @property
     def manipulator_position(self) -> np.ndarray:
@@ -862,7 +931,15 @@ class World:
     # --- energies --------------------------------------------------------------------
 
     def elastic_energy(self) -> float:
-        """``Σ_e k_e/2 Σ_i |x_i - g_i|²`` now (does not change the state)."""
+        """``Σ_e k_e/2 Σ_i |x_i - g_i|²`` now (does not change the state); while
+        :attr:`tangled`, with the shared rotation."""
+        if self._sc_status[3]:
+            rot = self._rot.copy()
+            shared_rotation(self._x, self._offsets, self._verts, self._q, self._k, rot,
+                            SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
+            return float(element_energy(self._x, self._offsets, self._verts, self._q,
+                                        self._k, rot, self._rot_scratch, 0, ROTATION_TOL,
+                                        True))
         return float(element_energy(self._x, self._offsets, self._verts, self._q, self._k,
                                     self._rot, self._rot_scratch,
                                     self.rotation_iterations, ROTATION_TOL))
@@ -1014,6 +1091,8 @@ class World:
         self.time += T
         self._summary = (end_energy, kinetic, vmax)
         self._budget = budget
+        if self._sc_status[3]:
+            self._update_tangled()
         return StepResult(
             substeps=n_sub,
             dt=dt,

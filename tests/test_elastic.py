@@ -466,10 +466,10 @@ def test_element_range_writes_only_its_elements_and_store_angle(mesh):
             1.0, 0.4, False, 0.0, 0.0, 1.0)
     if mesh.dim == 2:
         # without store_angle the forces are the same and θ is left as it was
-        el.element_range_2d(lo, hi, *args, False)
+        el.element_range_2d(lo, hi, *args, False, False)
         np.testing.assert_array_equal(part.rot, rot_before)
     else:
-        el.element_range_3d(lo, hi, *args, 100, 1e-14)
+        el.element_range_3d(lo, hi, *args, 100, 1e-14, False)
     o = mesh.element_offsets
     inside = slice(o[lo], o[hi])
     np.testing.assert_allclose(part.ef[inside], ef_full[inside], rtol=0,

@@ -193,8 +193,8 @@ def test_energy_decays_with_damping_but_rigid_motion_survives(dim):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_mirrored_body_recovers(dim):
-    # (a larger mirrored body can end in a twisted metastable state: every element
-    # proper but the body not at rest shape; these small ones must fully recover)
+    # (a start set inside out relaxes with one shared rotation until it is
+    # untangled: tests/test_tangled.py)
     shape = ("ball", 2, 8) if dim == 2 else ("lshape", 3, 4)
     mesh = build_mesh(make_shape(*shape), stiffness=100.0)
     w = World(mesh, damping=20.0, control_dt=0.1)

@@ -1,0 +1,182 @@
+"""Tangled starts (``World.tangled``): a start set with elements inside out or
+collapsed relaxes with one rotation shared by all elements until it is untangled."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gradelastic_env import elastic as el
+from gradelastic_env.mesh import build_mesh
+from gradelastic_env.stability import _start, shape_deviation
+from gradelastic_env.voxels import make_shape
+from gradelastic_env.world import TANGLED_ANGLE, Plasticity, World
+
+
+def ball(dim, size):
+    return build_mesh(make_shape("ball", dim, size), voxel_size=1.0 / size, stiffness=4.0)
+
+
+def kernel_arrays(mesh):
+    return (np.asarray(mesh.element_offsets, dtype=np.int64),
+            np.asarray(mesh.element_vertices, dtype=np.int64),
+            np.array(mesh.element_rest_offsets, dtype=np.float64))
+
+
+def rotation_matrix(dim, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    if dim == 2:
+        return np.array([[c, -s], [s, c]])
+    axis = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + s * K + (1 - c) * K @ K
+
+
+def stored_matrix(rot_row):
+    if len(rot_row) == 1:
+        return rotation_matrix(2, rot_row[0])
+    return np.array(el.quat_to_matrix(*rot_row)).reshape(3, 3)
+
+
+def deviation(world):
+    X = np.asarray(world.mesh.rest_positions)
+    return shape_deviation(world.positions, X, float(np.max(np.ptp(X, axis=0))))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_shared_rotation_volume_ratio_and_gap_of_a_turned_body(dim):
+    mesh = ball(dim, 8)
+    offsets, verts, q = kernel_arrays(mesh)
+    k = np.asarray(mesh.element_stiffness, dtype=np.float64)
+    R = rotation_matrix(dim, 2.5)  # far from the identity warm start
+    x = np.asarray(mesh.rest_positions) @ R.T + 0.3
+    rot = np.zeros((mesh.n_elements, 1 if dim == 2 else 4))
+    if dim == 3:
+        rot[:, 0] = 1.0
+    el.shared_rotation(x, offsets, verts, q, k, rot, 200, 1e-13)
+    assert np.all(rot == rot[0])
+    np.testing.assert_allclose(stored_matrix(rot[0]), R, atol=1e-9)
+    assert el.rotation_gap(x, offsets, verts, q, rot, 50, 1e-13) < 1e-6
+    assert el.min_volume_ratio(x, offsets, verts, q) == pytest.approx(1.0)
+    mirrored = x.copy()
+    mirrored[:, 0] = -mirrored[:, 0]
+    assert el.min_volume_ratio(mirrored, offsets, verts, q) == pytest.approx(-1.0)
+    # one element turned by 90° against the rest: the gap is its angle
+    x2 = np.asarray(mesh.rest_positions).copy()
+    e = mesh.n_elements // 2
+    ids = verts[offsets[e]:offsets[e + 1]]
+    c = x2[ids].mean(axis=0)
+    x2[ids] = c + (x2[ids] - c) @ rotation_matrix(dim, np.pi / 2).T
+    rot[:] = 0.0
+    if dim == 3:
+        rot[:, 0] = 1.0
+    assert el.rotation_gap(x2, offsets, verts, q, rot, 200, 1e-13) == pytest.approx(
+        np.pi / 2, abs=0.05)
+
+
+# The sweep's seed for the coarse 3D ball, and a 2D seed: with each element fitting
+# its own rotation both settle far from the rest shape (3D: twisted by ~150° from one
+# side to the other, every element's rotation optimal and none inverted).
+@pytest.mark.parametrize("dim,size,seed", [(3, 8, 0), (2, 16, 7)])
+def test_scrambled_start_recovers_where_own_rotations_stay_trapped(dim, size, seed):
+    mesh = ball(dim, size)
+    X = np.asarray(mesh.rest_positions)
+    w = World(mesh, damping=8.0)
+    w.set_positions(_start("scrambled", X, seed))
+    assert w.tangled
+    # the same start, each element fitting its own rotation from the identity (and
+    # no self-contact, which could only add constraints)
+    trapped = World(mesh, damping=8.0, self_contact=False)
+    state = w.get_state()
+    state.tangled = False
+    state.rotations[:] = 0.0
+    if dim == 3:
+        state.rotations[:, 0] = 1.0
+    trapped.set_state(state)
+    untangled_at = None
+    for i in range(450):
+        w.step()
+        trapped.step()
+        if untangled_at is None and not w.tangled:
+            untangled_at = i
+    assert untangled_at is not None and untangled_at < 300
+    assert deviation(w) < 0.01
+    assert deviation(trapped) > 0.3
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_tangled_relaxation_keeps_momentum_and_loses_energy(dim):
+    mesh = ball(dim, 8)
+    X = np.asarray(mesh.rest_positions)
+    w = World(mesh, damping=8.0)
+    rng = np.random.default_rng(3)
+    w.set_positions(_start("scrambled", X, 3), 0.2 * rng.normal(size=X.shape))
+    m = np.asarray(mesh.vertex_mass)[:, None]
+
+    def momenta():
+        x, mv = w.positions, m * w.velocities
+        if dim == 2:
+            L = np.array([np.sum(x[:, 0] * mv[:, 1] - x[:, 1] * mv[:, 0])])
+        else:
+            L = np.cross(x, mv).sum(axis=0)
+        return mv.sum(axis=0), L
+
+    p0, L0 = momenta()
+    e0 = w.elastic_energy() + w.kinetic_energy()
+    energies = []
+    while w.tangled and len(energies) < 20:
+        w.step()
+        energies.append(w.elastic_energy() + w.kinetic_energy())
+    assert len(energies) >= 5
+    p1, L1 = momenta()
+    np.testing.assert_allclose(p1, p0, atol=1e-12)
+    # 2D: the shared angle is closed-form; 3D: the warm-started iteration's tolerance
+    np.testing.assert_allclose(L1, L0, atol=(1e-12 if dim == 2 else 1e-4) * np.abs(L0).max())
+    assert max(energies) <= e0
+    assert energies[-1] < 0.5 * e0
+
+
+def test_tangled_energy_is_the_shared_rotations_and_not_below_the_own():
+    mesh = ball(3, 8)
+    w = World(mesh, damping=8.0)
+    w.set_positions(_start("scrambled", np.asarray(mesh.rest_positions), 0))
+    offsets, verts, q = kernel_arrays(mesh)
+    k = np.asarray(mesh.element_stiffness, dtype=np.float64)
+    rot = np.array(w.rotations)
+    own = el.element_energy(np.array(w.positions), offsets, verts, q, k, rot,
+                            np.empty_like(rot), 200, 1e-12)
+    assert w.elastic_energy() > own  # one rotation for all fits worse than one each
+    shared = el.element_energy(np.array(w.positions), offsets, verts, q, k, rot,
+                               np.empty_like(rot), 0, 1e-12, True)
+    assert w.elastic_energy() == pytest.approx(shared, rel=1e-9)
+
+
+def test_no_plastic_creep_or_volume_blend_while_tangled():
+    mesh = ball(2, 12)
+    X = np.asarray(mesh.rest_positions)
+    w = World(mesh, damping=8.0, beta=0.5, plasticity=Plasticity(yield_strain=0.01))
+    w.set_positions(_start("scrambled", X, 1))
+    q0 = np.array(w.rest_offsets)
+    while w.tangled:
+        w.step()
+        if w.tangled:
+            np.testing.assert_array_equal(w.rest_offsets, q0)
+    assert w.time < 20.0
+
+
+def test_which_starts_are_tangled():
+    for dim in (2, 3):
+        mesh = ball(dim, 8)
+        X = np.asarray(mesh.rest_positions)
+        w = World(mesh)
+        for kind, tangled in (("squashed", False), ("flat", True), ("mirrored", True),
+                              ("scrambled", True)):
+            w.set_positions(_start(kind, X))
+            assert w.tangled is tangled, (dim, kind)
+            assert w.get_state().tangled is tangled
+        w.set_positions(X)
+        assert not w.tangled
+        w.set_positions(_start("mirrored", X))
+        w.reset()
+        assert not w.tangled
+    assert 0.0 < TANGLED_ANGLE < np.pi / 4
