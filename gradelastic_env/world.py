@@ -112,10 +112,15 @@ SELF_CONTACT_EXCLUDE = 0.5
 # cannot come to rest anywhere but at the rest shape, and is untangled once no
 # element is below the floor and every element's own rotation is within
 # TANGLED_ANGLE of the shared one: from there on each element fits its own again.
+# A body that its surroundings hold deformed (gravity on a floor, a table's static
+# friction) may never get there, so it is also untangled once it has come to rest:
+# kinetic energy below TANGLED_SETTLED times its elastic energy (a free body relaxes
+# with both falling together, far above that ratio).
 # SHARED_ROTATION_ITERATIONS bounds the shared rotation's warm-started iteration (3D:
 # one 3x3 matrix, so converging it fully costs next to nothing).
 TANGLED_VOLUME_FLOOR = 0.1
 TANGLED_ANGLE = math.radians(10.0)
+TANGLED_SETTLED = 1e-8
 SHARED_ROTATION_ITERATIONS = 200
 
 
@@ -884,19 +889,23 @@ class World:
         own rotation, such a start can settle in a local minimum of the model's
         energy that is not the rest shape (a coarse 3D ball twisted end to end); so
         until no element is below the floor and each element's own rotation is
-        within ``TANGLED_ANGLE`` of it, every element has the one rotation that
-        minimises the body's energy (:func:`gradelastic_env.elastic.shared_rotation`:
-        momentum and angular momentum are kept, and the only resting state is the
-        rest shape), the linear-fit blend and plastic creep are off, and so is the
+        within ``TANGLED_ANGLE`` of it, or until the body has come to rest (kinetic
+        energy below ``TANGLED_SETTLED`` times the elastic: a body its surroundings
+        hold deformed), every element has the one rotation that minimises the
+        body's energy (:func:`gradelastic_env.elastic.shared_rotation`: momentum and
+        angular momentum are kept, and a free body's only resting state is the rest
+        shape), the linear-fit blend and plastic creep are off, and so is the
         self-contact, since the body must pass through itself to recover."""
         return bool(self._sc_status[3])
 
-    def _update_tangled(self) -> None:
+    def _update_tangled(self, elastic: float, kinetic: float) -> None:
         """After a step: untangle once no element is below the floor and every
-        element's own rotation agrees with the shared one (see :attr:`tangled`)."""
-        gap = rotation_gap(self._x, self._offsets, self._verts, self._q, self._rot,
-                           SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
-        if gap <= TANGLED_ANGLE and not self._is_tangled():
+        element's own rotation agrees with the shared one, or once the body has
+        come to rest (see :attr:`tangled`)."""
+        settled = kinetic <= TANGLED_SETTLED * elastic
+        if settled or (rotation_gap(self._x, self._offsets, self._verts, self._q, self._rot,
+                                    SHARED_ROTATION_ITERATIONS, ROTATION_TOL) <= TANGLED_ANGLE
+                       and not self._is_tangled()):
             self._sc_status[3] = 0
             self._sc_status[0] = 0  # a new self-contact candidate list
             self._summary = None  # the energy changes model: measure it again
@@ -1092,7 +1101,7 @@ class World:
         self._summary = (end_energy, kinetic, vmax)
         self._budget = budget
         if self._sc_status[3]:
-            self._update_tangled()
+            self._update_tangled(end_energy, kinetic)
         return StepResult(
             substeps=n_sub,
             dt=dt,

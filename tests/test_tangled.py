@@ -10,7 +10,7 @@ from gradelastic_env import elastic as el
 from gradelastic_env.mesh import build_mesh
 from gradelastic_env.stability import _start, shape_deviation
 from gradelastic_env.voxels import make_shape
-from gradelastic_env.world import TANGLED_ANGLE, Plasticity, World
+from gradelastic_env.world import TANGLED_ANGLE, TANGLED_SETTLED, Plasticity, World
 
 
 def ball(dim, size):
@@ -180,3 +180,24 @@ def test_which_starts_are_tangled():
         w.reset()
         assert not w.tangled
     assert 0.0 < TANGLED_ANGLE < np.pi / 4
+
+
+def test_a_tangled_start_held_deformed_untangles_once_at_rest():
+    # a soft disk under gravity on a floor sags so far that its elements' own
+    # rotations stay more than TANGLED_ANGLE from the shared one: it untangles by
+    # coming to rest instead, and goes on with its own rotations
+    mesh = ball(2, 16)
+    X = np.asarray(mesh.rest_positions)
+    w = World(mesh, damping=8.0, gravity=(0.0, -9.81), floor=float(X[:, 1].min()))
+    w.set_positions(_start("mirrored", X))
+    while w.tangled and w.time < 20.0:
+        w.step()
+        kinetic, elastic = w.kinetic_energy(), w.elastic_energy()
+    assert not w.tangled
+    assert kinetic <= TANGLED_SETTLED * elastic
+    offsets, verts, q = kernel_arrays(mesh)
+    assert el.rotation_gap(np.array(w.positions), offsets, verts, q, np.array(w.rotations),
+                           50, 1e-12) > TANGLED_ANGLE
+    for _ in range(30):
+        w.step()
+    assert not w.tangled and np.all(np.isfinite(w.positions))
