@@ -27,7 +27,7 @@ $(NUMBA_STAMP): $(PACKAGE_SOURCES)
 test: $(STAMP) $(NUMBA_STAMP)
 	$(PY) -m pytest -q
 
-# The main job: the paper's reduced sphere, then PPO on Push-v0 (1.2M steps, about 8 minutes on
+# The main job: the paper's reduced sphere, then PPO on Push-v0 (1.2M steps, 8-9 minutes on
 # 2 cores), evaluated against the random policy on the same 100 episodes.
 DEMO_RUN := runs/demo_push
 demo: $(STAMP) $(NUMBA_STAMP)
