@@ -21,11 +21,12 @@ gradational mesh):
 * ``control_dt`` — 1/240 … 1/10 s at ``E = 4`` (the environments' material);
 * ``manipulator`` — a circle of radius 0.15 sweeps along +x through the body's place
   at 1 … 50 body lengths per second on a table (friction 1, drag 1/s), or pins it
-  against a wall at 50; then the circle is lifted off and the table's Coulomb
-  friction released (its drag stays: it stops the body but, unlike static
-  friction, holds no strain; static friction holds 1-10% of the body size of a
-  soft body's residual strain after the fast sweeps of the ``E = 4`` body, a real
-  effect that is not the simulator's to undo), and the body must recover. Run on a
+  against a wall at 50 (the soft body also on balls 12 and 24 across); then the
+  circle is lifted off and the table's Coulomb friction released (its drag stays:
+  it stops the body but, unlike static friction, holds no strain; static friction
+  holds 1-10% of the body size of a soft body's residual strain after the fast
+  sweeps of the ``E = 4`` body, a real effect that is not the simulator's to
+  undo), and the body must recover. Run on a
   body whose shear-wave speed is 50 body lengths/s (``E = 1e4``) and on the
   environments' soft material (``E = 4``: 1 body length/s). A case also fails when
   the circle's centre is ever inside the body's outline (``penetrated_steps``);
@@ -351,6 +352,12 @@ def _cases(quick: bool):
         cases.append((f"manipulator pin 50 E={E:g}", lambda E=E: sweep_case(
             f"manipulator 50 body lengths/s pinning against a wall, E={E:g}", "manipulator",
             speed=50.0, wall=True, stiffness=E)))
+    # The pinning squeeze of the soft body on coarser and finer meshes too (it leaves
+    # the body tangled: World.tangled)
+    for size in (12, 24):
+        cases.append((f"manipulator pin 50 E=4 size {size}", lambda size=size: sweep_case(
+            f"manipulator 50 body lengths/s pinning against a wall, E=4, ball {size} across",
+            "manipulator", speed=50.0, wall=True, stiffness=4.0, size=size)))
     for dim, size in ((2, 16), (3, 8)):
         for start in ("mirrored", "flat", "scrambled"):
             cases.append((f"{dim}D {start}", lambda dim=dim, size=size, start=start: relax_case(

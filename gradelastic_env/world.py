@@ -105,17 +105,19 @@ SELF_CONTACT_THICKNESS = 0.3
 SELF_CONTACT_MARGIN = 0.8
 SELF_CONTACT_EXCLUDE = 0.5
 
-# Tangled starts (see elastic.shared_rotation): a state set from outside is tangled
-# when an element's linear fit keeps less than TANGLED_VOLUME_FLOOR of its rest
-# area (volume) or is inside out (2D with self-contact: also while a fan triangle is
-# below its floor). It then relaxes with one rotation shared by all elements, which
-# cannot come to rest anywhere but at the rest shape, and is untangled once no
-# element is below the floor and every element's own rotation is within
-# TANGLED_ANGLE of the shared one: from there on each element fits its own again.
-# A body that its surroundings hold deformed (gravity on a floor, a table's static
-# friction) may never get there, so it is also untangled once it has come to rest:
-# kinetic energy below TANGLED_SETTLED times its elastic energy (a free body relaxes
-# with both falling together, far above that ratio).
+# Tangled states (see elastic.shared_rotation): a state set from outside, or the
+# state in which the manipulator lets go of the body, is tangled when an element's
+# linear fit keeps less than TANGLED_VOLUME_FLOOR of its rest area (volume) or is
+# inside out (2D with self-contact: or a fan triangle is below its floor). It then
+# relaxes with one rotation shared by all elements, which cannot come to rest
+# anywhere but at the rest shape, and is untangled once no element is below the
+# floor and every element's own rotation is within TANGLED_ANGLE of the shared one:
+# from there on each element fits its own again. A body that its surroundings hold
+# deformed (gravity on a floor, a table's static friction) may never get there, so
+# it is also untangled once it has come to rest: kinetic energy below
+# TANGLED_SETTLED times its elastic energy (a free body relaxes with both falling
+# together, far above that ratio); and before any step in which the manipulator
+# may touch it (the shared rotation is no model of contact).
 # SHARED_ROTATION_ITERATIONS bounds the shared rotation's warm-started iteration (3D:
 # one 3x3 matrix, so converging it fully costs next to nothing).
 TANGLED_VOLUME_FLOOR = 0.1
@@ -208,9 +210,9 @@ class WorldState:
     ``positions, velocities (V, d)``; ``rotations (E, 1)`` 2D angle θ or ``(E, 4)`` 3D
     quaternion ``(w, x, y, z)`` (the warm start); ``rest_offsets (nnz, d)`` (changed by
     plasticity); ``manipulator_position, manipulator_velocity (d,)``; ``time`` [s];
-    ``tangled``: a start set from outside with elements inside out or collapsed,
-    still relaxing with one shared rotation and without self-contact (see
-    :attr:`World.tangled`).
+    ``tangled``: a body still relaxing with one shared rotation and without
+    self-contact (see :attr:`World.tangled`); ``touching``: whether the manipulator
+    touched the body in the last step.
     """
 
     positions: np.ndarray
@@ -221,6 +223,7 @@ class WorldState:
     manipulator_velocity: np.ndarray
     time: float
     tangled: bool = False
+    touching: bool = False
 
     def copy(self) -> WorldState:
         return copy.deepcopy(self)
@@ -705,6 +708,7 @@ class World:
         self._sc_ref = np.zeros((n_s, 2))
         self._sc_cand = np.zeros((4 * n_s + 16, 2), dtype=np.int64)
         self._sc_status = np.zeros(4, dtype=np.int64)  # valid, count, overflows, tangled
+        self._touching = False  # the manipulator touched the body in the last step
         self._backup: WorldState | None = None
         # (elastic, kinetic, vmax) of the current state, as the last step's kernel
         # returned them; None after anything that changes the state from outside.
@@ -777,6 +781,7 @@ class World:
         self.time = 0.0
         self._summary = None
         self._sc_status[:] = 0
+        self._touching = False
         self._sync_backup_rest_offsets()
 
     def _sync_backup_rest_offsets(self) -> None:
@@ -798,6 +803,7 @@ class World:
             manipulator_velocity=self._mvel.copy(),
             time=float(self.time),
             tangled=bool(self._sc_status[3]),
+            touching=self._touching,
         )
 
     def set_state(self, state: WorldState) -> None:
@@ -820,6 +826,7 @@ class World:
         self._summary = None
         self._sc_status[:2] = 0
         self._sc_status[3] = bool(state.tangled)
+        self._touching = bool(state.touching)
         if state is not self._backup:
             self._sync_backup_rest_offsets()
 
@@ -866,10 +873,16 @@ class World:
             np.copyto(self._v, vel)
         self._summary = None
         self._sc_status[:2] = 0
-        self._sc_status[3] = self._is_tangled()
-        if self._sc_status[3]:
-            shared_rotation(self._x, self._offsets, self._verts, self._q, self._k, self._rot,
-                            SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
+        self._sc_status[3] = 0
+        if self._is_tangled():
+            self._tangle()
+
+    def _tangle(self) -> None:
+        """Enter the tangled state (see :attr:`tangled`)."""
+        self._sc_status[3] = 1
+        shared_rotation(self._x, self._offsets, self._verts, self._q, self._k, self._rot,
+                        SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
+        self._summary = None  # the energy changes model: measure it again
 
     def _is_tangled(self) -> bool:
         """Whether the current state is a tangled start (TANGLED_VOLUME_FLOOR): an
@@ -883,15 +896,20 @@ class World:
 
     @property
     def tangled(self) -> bool:
-        """Whether the body is relaxing from a tangled start: a state set from outside
-        (:meth:`set_positions`) with an element inside out or collapsed to below
-        ``TANGLED_VOLUME_FLOOR`` of its rest area (volume). Each element fitting its
+        """Whether the body is relaxing from a tangled state: a state set from outside
+        (:meth:`set_positions`), or left by the manipulator when it stops touching
+        the body, with an element inside out or collapsed to below
+        ``TANGLED_VOLUME_FLOOR`` of its rest area (volume) (2D with self-contact:
+        or a fan triangle below its floor). Each element fitting its
         own rotation, such a start can settle in a local minimum of the model's
         energy that is not the rest shape (a coarse 3D ball twisted end to end); so
         until no element is below the floor and each element's own rotation is
         within ``TANGLED_ANGLE`` of it, or until the body has come to rest (kinetic
         energy below ``TANGLED_SETTLED`` times the elastic: a body its surroundings
-        hold deformed), every element has the one rotation that minimises the
+        hold deformed), and only while the manipulator is out of reach (the shared
+        rotation is a way back to the rest shape for a body left alone, not a model
+        of contact: a step in which the manipulator may touch the body untangles it
+        first), every element has the one rotation that minimises the
         body's energy (:func:`gradelastic_env.elastic.shared_rotation`: momentum and
         angular momentum are kept, and a free body's only resting state is the rest
         shape), the linear-fit blend and plastic creep are off, and so is the
@@ -900,15 +918,30 @@ class World:
 
     def _update_tangled(self, elastic: float, kinetic: float) -> None:
         """After a step: untangle once no element is below the floor and every
-        element's own rotation agrees with the shared one, or once the body has
-        come to rest (see :attr:`tangled`)."""
-        settled = kinetic <= TANGLED_SETTLED * elastic
-        if settled or (rotation_gap(self._x, self._offsets, self._verts, self._q, self._rot,
-                                    SHARED_ROTATION_ITERATIONS, ROTATION_TOL) <= TANGLED_ANGLE
-                       and not self._is_tangled()):
-            self._sc_status[3] = 0
-            self._sc_status[0] = 0  # a new self-contact candidate list
-            self._summary = None  # the energy changes model: measure it again
+        element's own rotation agrees with the shared one, or once the body has come
+        to rest (see :attr:`tangled`)."""
+        if kinetic <= TANGLED_SETTLED * elastic or (
+                rotation_gap(self._x, self._offsets, self._verts, self._q, self._rot,
+                             SHARED_ROTATION_ITERATIONS, ROTATION_TOL) <= TANGLED_ANGLE
+                and not self._is_tangled()):
+            self._untangle()
+
+    def _untangle(self) -> None:
+        self._sc_status[3] = 0
+        self._sc_status[0] = 0  # a new self-contact candidate list
+        self._summary = None  # the energy changes model: measure it again
+
+    def _manipulator_within_reach(self, T: float) -> bool:
+        """Whether the manipulator can touch the body within the next ``T`` seconds
+        (its reach, radius + max_speed T + a voxel, meets the body's bounding box)."""
+        m = self.manipulator
+        if m is None:
+            return False
+        lo = self._x.min(axis=0)
+        hi = self._x.max(axis=0)
+        gap = np.clip(self._center, lo, hi) - self._center
+        reach = float(m.radius) + m.max_speed * T + self.mesh.voxel_size
+        return float(gap @ gap) <= reach * reach
 
     @property
     def manipulator_position(self) -> np.ndarray:
@@ -1012,6 +1045,8 @@ class World:
         """
         n_sub, dt = self.substeps_for(control_dt)
         T = n_sub * dt
+        if self._sc_status[3] and self._manipulator_within_reach(T):
+            self._untangle()  # the shared rotation is no model of contact
         if self._backup is None:
             self._backup = self.get_state()
         else:  # reuse the backup's arrays: no allocation per step
@@ -1025,6 +1060,7 @@ class World:
             np.copyto(b.manipulator_velocity, self._mvel)
             b.time = self.time
             b.tangled = bool(self._sc_status[3])
+            b.touching = self._touching
         summary = self._summary
         if summary is None:  # the state was set from outside: measure it
             e0 = self.elastic_energy()
@@ -1045,37 +1081,43 @@ class World:
         self._summary = None
         p = self.plasticity
         m = self.manipulator
-        self._force_sum.fill(0.0)
         if self.parallel:
             kernel = _advance_parallel
             extra = (get_num_threads(),)
         else:
             kernel = _advance
             extra = ()
-        done, energy, contacts, end_energy, finite, kinetic, potential, vmax = kernel(
-            n_sub, dt, self._x, self._v, self._inv_mass, self._offsets,
-            self._verts, self._q, self._q0, self._k, self._mass_share, self._rest_det,
-            self._rot, self._entry_force, self._elem_energy, self._vinc_offsets, self._vinc,
-            self.damping, self.beta, p is not None,
-            0.0 if p is None else float(p.yield_strain),
-            0.0 if p is None else float(p.creep) * dt,
-            1.0 if p is None else float(p.cap),
-            self.rotation_iterations, ROTATION_TOL, self._gravity_arr,
-            self.gravity is not None, self.table_drag, self.table_friction,
-            self._plane_normal, self._plane_offset, self._plane_friction,
-            m is not None, self._center, self._mvel,
-            0.0 if m is None else float(m.radius),
-            0.0 if m is None else float(m.friction),
-            self._surface, self._n_surface, self._near, self._force_step, self._force_sum, limit,
-            self._mass,
-            self._rot_scratch, self.self_contact, self._sc_gate, self._sc_pair_offsets,
-            self._sc_pair_entries, self._rest, self._sc_edges,
-            self._sc_verts, self._sc_order, self._sc_keys, self._sc_ref, self._sc_cand, self._sc_status,
-            self._sc_thickness, self._sc_margin, self._sc_exclude, *extra,
-        )
-        if self._sc_status[2]:  # a candidate list overflowed: room for twice as many
+        while True:
+            self._force_sum.fill(0.0)
+            done, energy, contacts, end_energy, finite, kinetic, potential, vmax = kernel(
+                n_sub, dt, self._x, self._v, self._inv_mass, self._offsets,
+                self._verts, self._q, self._q0, self._k, self._mass_share, self._rest_det,
+                self._rot, self._entry_force, self._elem_energy, self._vinc_offsets,
+                self._vinc, self.damping, self.beta, p is not None,
+                0.0 if p is None else float(p.yield_strain),
+                0.0 if p is None else float(p.creep) * dt,
+                1.0 if p is None else float(p.cap),
+                self.rotation_iterations, ROTATION_TOL, self._gravity_arr,
+                self.gravity is not None, self.table_drag, self.table_friction,
+                self._plane_normal, self._plane_offset, self._plane_friction,
+                m is not None, self._center, self._mvel,
+                0.0 if m is None else float(m.radius),
+                0.0 if m is None else float(m.friction),
+                self._surface, self._n_surface, self._near, self._force_step, self._force_sum,
+                limit, self._mass,
+                self._rot_scratch, self.self_contact, self._sc_gate, self._sc_pair_offsets,
+                self._sc_pair_entries, self._rest, self._sc_edges, self._sc_verts,
+                self._sc_order, self._sc_keys, self._sc_ref, self._sc_cand, self._sc_status,
+                self._sc_thickness, self._sc_margin, self._sc_exclude, *extra,
+            )
+            if not self._sc_status[2]:
+                break
+            # A self-contact candidate list overflowed, so pairs went unchecked: room
+            # for twice as many and the step again from its start (the same result as
+            # a world that had the room from the start).
             self._sc_cand = np.zeros((2 * len(self._sc_cand), 2), dtype=np.int64)
-            self._sc_status[:3] = 0
+            self.set_state(self._backup)
+            self._sc_status[2] = 0
         reason = ""
         if not finite0:
             reason = "non-finite energy at the start of the step"
@@ -1100,8 +1142,15 @@ class World:
         self.time += T
         self._summary = (end_energy, kinetic, vmax)
         self._budget = budget
+        touching = contacts > 0
         if self._sc_status[3]:
             self._update_tangled(end_energy, kinetic)
+        elif self._touching and not touching and self._is_tangled():
+            # the manipulator has let go of a body it left tangled (a kinematic circle
+            # pinning a soft body against a wall squeezes it through itself): relax
+            # it as a tangled start
+            self._tangle()
+        self._touching = touching
         return StepResult(
             substeps=n_sub,
             dt=dt,

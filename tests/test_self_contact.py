@@ -216,3 +216,22 @@ def test_manipulator_uses_every_element_side_in_2d():
     mesh = ball()
     w = World(mesh, manipulator=Manipulator(radius=1.0, position=(-3.0, 6.0)))
     assert len(w._surface) == len(mesh.element_vertices)
+
+
+def test_a_candidate_list_that_overflows_is_redone_with_room():
+    # a crumpled start puts far more pairs within the margin than the list's first
+    # size: the step is redone with a larger list, so the result is the same as
+    # with room from the start (no pair goes unchecked, no dependence on history)
+    mesh = ball(12, stiffness=4.0)
+    X = np.asarray(mesh.rest_positions)
+    squeezed = X.mean(axis=0) + 0.15 * (X - X.mean(axis=0))
+    results = []
+    for room in (4, 10_000):
+        w = World(mesh, damping=8.0, control_dt=0.01)
+        w._sc_cand = np.zeros((room, 2), dtype=np.int64)
+        w.set_positions(squeezed)
+        w._sc_status[3] = 0  # as if not tangled: the self-contact acts at once
+        w.step()
+        assert len(w._sc_cand) >= w._sc_status[1] > 4
+        results.append(np.array(w.positions))
+    np.testing.assert_array_equal(results[0], results[1])

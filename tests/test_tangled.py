@@ -7,10 +7,18 @@ import numpy as np
 import pytest
 
 from gradelastic_env import elastic as el
+from gradelastic_env import stability as S
 from gradelastic_env.mesh import build_mesh
 from gradelastic_env.stability import _start, shape_deviation
 from gradelastic_env.voxels import make_shape
-from gradelastic_env.world import TANGLED_ANGLE, TANGLED_SETTLED, Plasticity, World
+from gradelastic_env.world import (
+    TANGLED_ANGLE,
+    TANGLED_SETTLED,
+    HalfPlane,
+    Manipulator,
+    Plasticity,
+    World,
+)
 
 
 def ball(dim, size):
@@ -201,3 +209,44 @@ def test_a_tangled_start_held_deformed_untangles_once_at_rest():
     for _ in range(30):
         w.step()
     assert not w.tangled and np.all(np.isfinite(w.positions))
+
+
+def test_a_body_the_circle_lets_go_of_tangled_relaxes_as_a_tangled_start():
+    # a circle at 50 body lengths/s pins a soft 12-voxel disk against a wall and
+    # squeezes it through itself; it used to keep a fold the self-contact locked in
+    entered = []
+    run_world = S._run_world
+
+    def watch(world, *args, drive=None, **kwargs):
+        def watched_drive(w, t):
+            drive(w, t)
+            entered.append(w.tangled)
+        return run_world(world, *args, drive=watched_drive, **kwargs)
+
+    S._run_world = watch
+    try:
+        r = S.sweep_case("t", "manipulator", speed=50.0, wall=True, stiffness=4.0, size=12)
+    finally:
+        S._run_world = run_world
+    assert any(entered) and not entered[-1]
+    assert r["passed"], r
+
+
+def test_the_manipulator_in_reach_ends_the_tangled_state():
+    mesh = ball(2, 12)
+    X = np.asarray(mesh.rest_positions)
+    c = X.mean(axis=0)
+    w = World(mesh, damping=8.0, walls=(HalfPlane((-1.0, 0.0), -(c[0] + 0.6), 0.3),),
+              manipulator=Manipulator(radius=0.1, position=(c[0] - 1.0, c[1]), max_speed=2.0))
+    w.set_positions(_start("mirrored", X))
+    assert w.tangled and not w.get_state().touching
+    w.step()  # out of reach: the shared rotation relaxes it
+    assert w.tangled
+    w.manipulator_position = (c[0] - 0.45, c[1])  # into the body's side
+    w.step()
+    assert w.get_state().touching
+    assert not w.tangled  # the shared rotation is no model of contact
+    state = w.get_state()
+    a = [w.step().energy for _ in range(3)]
+    w.set_state(state)
+    assert [w.step().energy for _ in range(3)] == a
