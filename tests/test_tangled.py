@@ -250,3 +250,20 @@ def test_the_manipulator_in_reach_ends_the_tangled_state():
     a = [w.step().energy for _ in range(3)]
     w.set_state(state)
     assert [w.step().energy for _ in range(3)] == a
+
+
+@pytest.mark.parametrize("dim,size", [(2, 16), (3, 8)])
+def test_tangled_relaxation_is_the_same_on_the_parallel_path(dim, size):
+    mesh = ball(dim, size)
+    X = np.asarray(mesh.rest_positions)
+    runs = []
+    for parallel in (False, True):
+        w = World(mesh, damping=8.0, parallel=parallel)
+        w.set_positions(_start("scrambled", X, 0))
+        tangled = []
+        for _ in range(40):
+            w.step()
+            tangled.append(w.tangled)
+        runs.append((np.array(w.positions), tangled))
+    assert runs[0][1][0] and runs[0][1] == runs[1][1]
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
