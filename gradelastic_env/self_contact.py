@@ -70,11 +70,12 @@ The three are swept in turn, and the manipulator's contact after each sweep,
 until a sweep projects nothing (at most ``CONSTRAINT_PASSES`` per sub-step): one
 sweep leaves each kind undoing part of what the others did. A start with
 elements turned inside out on purpose (a mirrored or scrambled body) must pass
-through itself to recover: the world marks it *tangled*, and nothing here acts
+through itself to recover: the world marks it *tangled* (so it does a body the
+manipulator lets go of while squeezed through itself), and nothing here acts
 until it is untangled, with every fan and opposite-side triangle back above its
 floor (:func:`body_is_sound`; ``World.tangled``). Fan and opposite-side
-triangles of (nearly) zero rest area — a corner of an L-shaped or bar element collinear with its neighbours'
-mean — are not constrained.
+triangles of (nearly) zero rest area — a corner of an L-shaped or bar element
+collinear with its neighbours' mean — are not constrained.
 """
 
 from __future__ import annotations
@@ -563,7 +564,7 @@ def self_contact_sweep(x, v, inv_mass, element_offsets, element_vertices, q, ele
     ``status = [valid, count, overflows, tangled]``: ``valid == 0`` asks for a new
     candidate list (the caller sets it after moving the state), ``count`` is the
     list's length, ``overflows`` counts lists that did not fit into ``candidates``,
-    ``tangled != 0`` suspends everything (the world sets it for a start with
+    ``tangled != 0`` suspends everything (the world sets it for a body with
     elements inside out and clears it, with ``valid``, once the body is sound again:
     ``World.tangled``). Returns the number of triangles and surface pairs
     projected."""
