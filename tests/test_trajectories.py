@@ -1,0 +1,124 @@
+"""Fixed-seed trajectories of Push-v0, Shape-v0 and a 3D world, recorded before the
+package was re-laid out (issue 11) and asserted bit-identical since: a refactor that
+changes a single bit of an observation, a reward, an info number or a vertex
+position fails here.
+
+Re-record (only for an intended change of behaviour, saying so in the commit)::
+
+    .venv/bin/python tests/test_trajectories.py --record
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gradelastic_env  # noqa: F401  (registers the ids)
+from gradelastic_env.mesh import build_mesh
+from gradelastic_env.voxels import make_shape
+from gradelastic_env.world import HalfPlane, Manipulator, World
+
+DATA = Path(__file__).parent / "data" / "trajectories.npz"
+ENV_CASES = {"push": "GradElastic/Push-v0", "shape": "GradElastic/Shape-v0"}
+
+
+def _toward_body(obs: np.ndarray, n_surface: int, rng) -> np.ndarray:
+    """Head for the body's centre with some noise: the circle meets the body."""
+    n = 2 * n_surface
+    direction = obs[n + 4 : n + 6] - obs[n : n + 2]
+    direction = direction / (np.linalg.norm(direction) + 1e-9)
+    return np.clip(direction + rng.normal(0.0, 0.3, 2), -1, 1).astype(np.float32)
+
+
+def env_trajectory(env_id: str) -> dict[str, np.ndarray]:
+    """Two episodes (seeds 3 and 11) of 70 steps, reset on an episode's end."""
+    env = gym.make(env_id)
+    n_surface = len(env.unwrapped.surface_positions())
+    rng = np.random.default_rng(0)
+    rows: dict[str, list] = {"obs": [], "reward": [], "terminated": [], "truncated": []}
+    infos: dict[str, list] = {}
+    for seed in (3, 11):
+        obs, _ = env.reset(seed=seed)
+        rows["obs"].append(obs)
+        for _ in range(70):
+            obs, reward, terminated, truncated, info = env.step(_toward_body(obs, n_surface, rng))
+            rows["obs"].append(obs)
+            rows["reward"].append(reward)
+            rows["terminated"].append(terminated)
+            rows["truncated"].append(truncated)
+            for key, value in info.items():
+                if isinstance(value, str):
+                    continue  # names are not numbers: compared through the env's attributes
+                infos.setdefault(key, []).append(np.asarray(value, dtype=np.float64))
+            if terminated or truncated:
+                obs, _ = env.reset()
+                rows["obs"].append(obs)
+    out = {key: np.asarray(value) for key, value in rows.items()}
+    out.update({f"info/{key}": np.asarray(value) for key, value in infos.items()})
+    return out
+
+
+def world_3d_trajectory(parallel: bool = False) -> dict[str, np.ndarray]:
+    """A soft 3D ball dropped on a floor against a wall and pressed by the sphere."""
+    mesh = build_mesh(make_shape("ball", 3, 8), grade=0, voxel_size=0.05, stiffness=20.0)
+    world = World(
+        mesh,
+        gravity=(0.0, 0.0, -9.81),
+        floor=-0.01,
+        walls=[HalfPlane((1.0, 0.0, 0.0), -0.05, 0.3)],
+        damping=1.0,
+        manipulator=Manipulator(radius=0.08, position=(0.2, 0.2, 0.5), max_speed=1.0),
+        control_dt=0.02,
+        parallel=parallel,
+    )
+    positions, forces, energies = [], [], []
+    for step in range(40):
+        world.manipulator_velocity = (0.0, 0.0, -1.0) if step < 20 else (-0.5, -0.5, 0.2)
+        result = world.step()
+        positions.append(world.positions.copy())
+        forces.append(result.contact_force)
+        energies.append((result.energy, result.kinetic_energy, result.potential_energy,
+                         result.substeps))
+    return {"positions": np.asarray(positions), "contact_force": np.asarray(forces),
+            "energies": np.asarray(energies)}
+
+
+def record() -> dict[str, np.ndarray]:
+    data = {}
+    for name, env_id in ENV_CASES.items():
+        data.update({f"{name}/{k}": v for k, v in env_trajectory(env_id).items()})
+    data.update({f"world3d/{k}": v for k, v in world_3d_trajectory().items()})
+    return data
+
+
+def _stored(prefix: str) -> dict[str, np.ndarray]:
+    with np.load(DATA) as stored:
+        return {k[len(prefix) + 1 :]: stored[k] for k in stored.files if k.startswith(prefix + "/")}
+
+
+def _assert_identical(expected: dict, got: dict) -> None:
+    assert sorted(got) == sorted(expected)
+    for key, value in expected.items():
+        assert got[key].shape == value.shape, key
+        assert np.array_equal(got[key], value), f"{key} differs from the recorded trajectory"
+
+
+@pytest.mark.parametrize("name", sorted(ENV_CASES))
+def test_env_trajectory_is_bit_identical_to_the_recording(name):
+    _assert_identical(_stored(name), env_trajectory(ENV_CASES[name]))
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_3d_world_trajectory_is_bit_identical_to_the_recording(parallel):
+    _assert_identical(_stored("world3d"), world_3d_trajectory(parallel))
+
+
+if __name__ == "__main__":
+    if "--record" not in sys.argv:
+        sys.exit("usage: python tests/test_trajectories.py --record")
+    np.savez_compressed(DATA, **record())
+    print(f"wrote {DATA}")
