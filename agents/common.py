@@ -8,11 +8,21 @@ from typing import Any
 
 import numpy as np
 
-from gradelastic_env.bench import time_env_steps
+from gradelastic_env.bench.throughput import time_env_steps
+from gradelastic_env.extras import require
 
 from .config import ConfigError
 
-__all__ = ["make_env", "probe_env", "budget_for_step_time", "env_short_name"]
+__all__ = ["make_env", "probe_env", "budget_for_step_time", "env_short_name", "require_training"]
+
+# What training and evaluation import (the [train] extra of the package).
+TRAINING_MODULES = ("stable_baselines3", "torch", "tensorboard", "tqdm", "rich")
+
+
+def require_training(purpose: str) -> None:
+    """Fail early, with the ``pip install`` line, when the [train] extra is missing."""
+    for module in TRAINING_MODULES:
+        require(module, purpose)
 
 
 def make_env(env_id: str, render_mode: str | None = None, wrappers=(), **env_kwargs):
@@ -79,13 +89,13 @@ def budget_for_step_time(env_id: str, env_kwargs: dict[str, Any], target_ms: flo
     """The largest element budget whose predicted env step fits ``target_ms``.
 
     As ``gradelastic bench perf`` does, the machine's cost of one vertex in one
-    sub-step is measured with :func:`gradelastic_env.bench.time_substeps` on the
+    sub-step is measured with :func:`gradelastic_env.bench.perf.time_substeps` on the
     scene's default mesh; the Python overhead of a step (observation, reward,
     wrappers) is measured on the same env as its step time minus its physics time.
     A mesh then costs ``overhead + substeps x vertices x cost``; budgets grow
     geometrically until that exceeds the target.
     """
-    from gradelastic_env.bench import time_substeps
+    from gradelastic_env.bench.perf import time_substeps
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "element_budget"}
     env = _make_checked(env_id, kwargs)

@@ -198,6 +198,9 @@ def _print_table(rows, result, per_episode, log):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    from .common import require_training
+
+    require_training("agents.evaluate")
     if args.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gradelastic_env.extras import require
+
 __all__ = ["load_monitor", "plot_run"]
 
 
@@ -50,8 +52,7 @@ def _rolling(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def plot_run(run_dir, window: int = 100) -> Path:
-    import matplotlib
-
+    matplotlib = require("matplotlib", "agents.plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

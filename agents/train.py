@@ -230,6 +230,9 @@ def _banner(cfg, env_info, run_dir, log=print):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    from .common import require_training
+
+    require_training("agents.train")
     try:
         cfg, env_info = resolve(args.config, args.overrides, args.total_timesteps, args.seed)
     except ConfigError as exc:

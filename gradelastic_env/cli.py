@@ -10,7 +10,7 @@ import argparse
 import json
 import sys
 
-from .voxels import SHAPES
+from .sim.voxels import SHAPES
 
 
 class _Parser(argparse.ArgumentParser):
@@ -72,25 +72,27 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _run_bench(args: argparse.Namespace) -> int:
-    from . import bench
-
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
     if args.what == "accuracy":
         if args.out is None:
             raise ValueError("bench accuracy needs --out DIR")
-        from .accuracy import run_accuracy
+        from .bench.accuracy import run_accuracy
 
         result = run_accuracy(args.out, quick=args.quick, log=log)
     elif args.out is not None:
         raise ValueError(f"--out applies to 'bench accuracy', not to 'bench {args.what}'")
     elif args.what == "stability":
-        from .stability import run_stability
+        from .bench.stability import run_stability
 
         result = run_stability(quick=args.quick, log=log)
     elif args.what == "perf":
-        result = bench.run_perf(args.quick, log)
+        from .bench.perf import run_perf
+
+        result = run_perf(args.quick, log)
     else:
-        result = bench.run_env(args.quick, log)
+        from .bench.throughput import run_env
+
+        result = run_env(args.quick, log)
     if args.json:
         print(json.dumps(result))
     if args.what == "stability" and not all(c.get("passed") for c in result["cases"]):
@@ -116,10 +118,10 @@ def _run_play(args: argparse.Namespace) -> int:
     import gymnasium as gym
     import numpy as np
 
-    import gradelastic_env
+    from .envs import ENV_IDS
 
-    if args.env_id not in gradelastic_env.ENV_IDS:
-        raise ValueError(f"unknown env id {args.env_id!r}; allowed: {', '.join(gradelastic_env.ENV_IDS)}")
+    if args.env_id not in ENV_IDS:
+        raise ValueError(f"unknown env id {args.env_id!r}; allowed: {', '.join(ENV_IDS)}")
     env = gym.make(args.env_id, render_mode="human", **parse_assignments(args.set))
     base = env.unwrapped
     env.reset(seed=args.seed)
@@ -142,8 +144,8 @@ def _run_play(args: argparse.Namespace) -> int:
 
 
 def _run_mesh(args: argparse.Namespace) -> int:
-    from .mesh import build_mesh
-    from .voxels import load_voxels, make_shape
+    from .sim.mesh import build_mesh
+    from .sim.voxels import load_voxels, make_shape
 
     if args.shape is not None:
         if args.threshold is not None:
@@ -161,7 +163,7 @@ def _run_mesh(args: argparse.Namespace) -> int:
         print(f"note: the voxels form {mesh.bodies} separate bodies (face-connected pieces)",
               file=sys.stderr)
     if args.png:
-        from .mesh_figure import save_mesh_png
+        from .bench.figures import save_mesh_png
 
         save_mesh_png(mesh, args.png)
     if args.json:

@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from gradelastic_env import accuracy as A
-from gradelastic_env.baselines import (
+from gradelastic_env.bench import accuracy as A
+from gradelastic_env.bench.baselines import (
     LinearFEMWorld,
     MassSpringWorld,
     fem_forces,
@@ -19,9 +19,9 @@ from gradelastic_env.baselines import (
     spring_forces,
     voxel_cells,
 )
-from gradelastic_env.mesh import build_mesh
-from gradelastic_env.voxels import make_shape
-from gradelastic_env.world import World
+from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.voxels import make_shape
+from gradelastic_env.sim.world import World
 
 
 def box(dim, size, stiffness=2.0, **kw):

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from gradelastic_env.contact import (
+from gradelastic_env.sim.contact import (
     CONTACT_PASSES,
     DEPTH_TOLERANCE,
     circle_contact,
@@ -16,8 +16,8 @@ from gradelastic_env.contact import (
     sphere_contact,
     surface_triangles,
 )
-from gradelastic_env.mesh import build_mesh
-from gradelastic_env.voxels import make_shape
+from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.voxels import make_shape
 
 DT = 1e-3
 

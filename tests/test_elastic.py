@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gradelastic_env import elastic as el
-from gradelastic_env.mesh import build_mesh
-from gradelastic_env.voxels import make_shape
+from gradelastic_env.sim import elastic as el
+from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.voxels import make_shape
 
 # ----------------------------------------------------------------------------------
 # NumPy reference (independent of the kernels: SVD with the sign fix for R)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import gradelastic_env
-from gradelastic_env.world import SimulationDiverged
+from gradelastic_env.sim.world import SimulationDiverged
 
 IDS = list(gradelastic_env.ENV_IDS)
 
@@ -43,7 +43,7 @@ def test_import_is_cheap_and_module_prefix_works():
     code = (
         "import sys, gymnasium as gym\n"
         "import gradelastic_env\n"
-        "heavy = [m for m in ('torch', 'pygame', 'numba', 'gradelastic_env.world') if m in sys.modules]\n"
+        "heavy = [m for m in ('torch', 'pygame', 'numba', 'gradelastic_env.sim.world') if m in sys.modules]\n"
         "assert not heavy, heavy\n"
         "env = gym.make('gradelastic_env:GradElastic/Push-v0')\n"
         "env.reset(seed=0); env.step(env.action_space.sample())\n"

@@ -10,8 +10,8 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from gradelastic_env.mesh import build_mesh, loop_signed_area, unit_components
-from gradelastic_env.voxels import face_components, make_shape
+from gradelastic_env.sim.mesh import build_mesh, loop_signed_area, unit_components
+from gradelastic_env.sim.voxels import face_components, make_shape
 
 SHAPES_2D = ["ball", "box", "ring", "lshape", "star"]
 SHAPES_3D = ["ball", "box", "ring", "lshape"]

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gradelastic_env.mesh import build_mesh
-from gradelastic_env.render import FrameRenderer, element_strain_2d
-from gradelastic_env.voxels import make_shape
+from gradelastic_env.envs.render import FrameRenderer, element_strain_2d
+from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.voxels import make_shape
 
 
 def test_strain_is_zero_under_rigid_motion_and_grows_with_stretch():

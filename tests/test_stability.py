@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gradelastic_env import stability as S
+from gradelastic_env.bench import stability as S
 
 
 def test_shape_deviation_and_starts():

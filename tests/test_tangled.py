@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gradelastic_env import elastic as el
-from gradelastic_env import stability as S
-from gradelastic_env.mesh import build_mesh
-from gradelastic_env.stability import _start, shape_deviation
-from gradelastic_env.voxels import make_shape
-from gradelastic_env.world import (
+from gradelastic_env.bench import stability as S
+from gradelastic_env.bench.stability import _start, shape_deviation
+from gradelastic_env.sim import elastic as el
+from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.voxels import make_shape
+from gradelastic_env.sim.world import (
     TANGLED_ANGLE,
     TANGLED_SETTLED,
     HalfPlane,

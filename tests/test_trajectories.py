@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 import gradelastic_env  # noqa: F401  (registers the ids)
-from gradelastic_env.mesh import build_mesh
-from gradelastic_env.voxels import make_shape
-from gradelastic_env.world import HalfPlane, Manipulator, World
+from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.voxels import make_shape
+from gradelastic_env.sim.world import HalfPlane, Manipulator, World
 
 DATA = Path(__file__).parent / "data" / "trajectories.npz"
 ENV_CASES = {"push": "GradElastic/Push-v0", "shape": "GradElastic/Shape-v0"}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from gradelastic_env.voxels import (
+from gradelastic_env.sim.voxels import (
     SHAPES,
     VoxelError,
     load_npy,

@@ -8,9 +8,9 @@ import pickle
 import numpy as np
 import pytest
 
-from gradelastic_env.mesh import build_mesh, loop_signed_area
-from gradelastic_env.voxels import make_shape
-from gradelastic_env.world import (
+from gradelastic_env.sim.mesh import build_mesh, loop_signed_area
+from gradelastic_env.sim.voxels import make_shape
+from gradelastic_env.sim.world import (
     HalfPlane,
     Manipulator,
     Plasticity,

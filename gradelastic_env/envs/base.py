@@ -4,7 +4,7 @@ the observation of the body's surface, action checks, divergence handling and
 rendering. The task (goal sampling, reward, termination) is the subclass's.
 
 Data flow: scene keywords -> mesh (``choose_mesh``) -> ``World`` -> this env.
-Physics state and stepping live in :class:`gradelastic_env.world.World`; this
+Physics state and stepping live in :class:`gradelastic_env.sim.world.World`; this
 module never touches the kernels.
 """
 
@@ -18,8 +18,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
-from ..scene import MeshChoice, choose_mesh, resolve_scene
-from ..world import HalfPlane, Manipulator, Plasticity, SimulationDiverged, World
+from ..sim.world import HalfPlane, Manipulator, Plasticity, SimulationDiverged, World
+from .scene import MeshChoice, choose_mesh, resolve_scene
 
 __all__ = ["TabletopEnv"]
 
@@ -284,7 +284,7 @@ class TabletopEnv(gym.Env):
         if self.render_mode == "rgb_array":
             return frame
         if self._viewer is None:
-            from ..viewer import Viewer
+            from .viewer import Viewer
 
             self._viewer = Viewer(frame.shape[1], frame.shape[0], self.metadata["render_fps"])
         self._viewer.show(frame)
@@ -292,7 +292,7 @@ class TabletopEnv(gym.Env):
 
     def _frame(self) -> np.ndarray:
         if self._renderer is None:
-            from ..render import FrameRenderer
+            from .render import FrameRenderer
 
             h = self._half
             self._renderer = FrameRenderer(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ..scene import SceneError
 from .base import TabletopEnv
+from .scene import SceneError
 
 __all__ = ["ShapeEnv", "TARGETS", "HARD_TARGETS", "target_outline", "outline_iou"]
 

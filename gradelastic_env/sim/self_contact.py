@@ -10,7 +10,7 @@ folds, the circle gets inside the body, and a folded patch can be held by its
 neighbours (a local minimum of the energy). The body also wraps round the
 circle, and its two sides met behind it and passed through each other. The
 world therefore resolves the circle against every element side, not only the
-surface (:func:`gradelastic_env.world.element_sides`), and, per sub-step after
+surface (:func:`gradelastic_env.sim.world.element_sides`), and, per sub-step after
 the circle's contact, the three constraints here.
 
 Array layout (``V`` vertices, ``S`` surface vertices, ``E`` surface edges,
@@ -28,7 +28,7 @@ Array layout (``V`` vertices, ``S`` surface vertices, ``E`` surface edges,
   as entries of ``element_vertices`` (:func:`opposite_entries`);
 * ``rest (V, 2)`` — the mesh's rest positions (which surface pairs may touch);
 * ``surface_edges (E, 2) int64`` — directed with the material on the left (as in
-  :mod:`gradelastic_env.contact`), outward normal ``(dy, -dx) / |b - a|``;
+  :mod:`gradelastic_env.sim.contact`), outward normal ``(dy, -dx) / |b - a|``;
 * ``surface_vertices (S,) int64``; ``order (S, 2) int64``, ``keys (S, 2)``,
   ``reference (S, 2)`` — the broad phase's workspaces (surface vertices sorted
   by ``x`` and by ``y``; their positions when the candidates were listed);

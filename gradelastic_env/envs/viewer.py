@@ -7,6 +7,8 @@ import os
 
 import numpy as np
 
+from ..extras import require
+
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 
@@ -14,7 +16,7 @@ class Viewer:
     """A window of ``width x height`` pixels refreshed at most ``fps`` times a second."""
 
     def __init__(self, width: int, height: int, fps: int, title: str = "gradelastic_env"):
-        import pygame
+        pygame = require("pygame", "render_mode='human' (a window)")
 
         self._pygame = pygame
         pygame.init()

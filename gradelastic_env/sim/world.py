@@ -5,7 +5,7 @@ and a kinematic rigid manipulator, advanced by symplectic Euler (DESIGN.md §3, 
 owns the state and the workspaces (allocated once), derives the sub-step from the
 stability bound, and hands one whole control step to the fused kernel
 :func:`_advance`, which loops over the sub-steps calling the kernels of
-:mod:`gradelastic_env.elastic` and :mod:`gradelastic_env.contact`.
+:mod:`gradelastic_env.sim.elastic` and :mod:`gradelastic_env.sim.contact`.
 
 Sub-step (``dt``) of one control step of ``T`` seconds::
 
@@ -25,7 +25,7 @@ Sub-step (``dt``) of one control step of ``T`` seconds::
 
 Sub-step order: element forces (elastic + damping; plastic creep), per-vertex gather
 and ``v += dt a; x += dt v`` with table friction and the half-planes, the surface's
-self-contact (2D, :mod:`gradelastic_env.self_contact`), then the manipulator moves by
+self-contact (2D, :mod:`gradelastic_env.sim.self_contact`), then the manipulator moves by
 ``velocity · dt`` and its contact is resolved.
 
 Divergence: every sub-step's elastic energy is checked (outside any fastmath code)
@@ -271,13 +271,13 @@ def _advance(n_sub, dt, x, v, inv_mass, offsets, verts, q, q0, k, mass_share, re
     ``done < n_sub`` means the elastic energy at the start of sub-step ``done`` was
     non-finite or above ``energy_limit`` (the caller rolls back). After a complete
     step, ``end_energy`` is the elastic energy of the final state (as
-    :func:`~gradelastic_env.elastic.element_energy` with ``max_iter``, ``tol``;
+    :func:`~gradelastic_env.sim.elastic.element_energy` with ``max_iter``, ``tol``;
     ``rot`` is not touched by it) and ``finite, kinetic, potential, vmax`` its
-    :func:`~gradelastic_env.elastic.state_summary`. ``force_sum (d,)`` accumulates
+    :func:`~gradelastic_env.sim.elastic.state_summary`. ``force_sum (d,)`` accumulates
     the per-sub-step force on the manipulator (``force_step`` is its workspace);
     ``center (d,)`` is moved.
 
-    Every pass is one call of a range kernel of :mod:`gradelastic_env.elastic` over
+    Every pass is one call of a range kernel of :mod:`gradelastic_env.sim.elastic` over
     all elements (vertices): no per-item call.
     """
     two = x.shape[1] == 2
@@ -426,7 +426,7 @@ def _contacts(x, v, inv_mass, has_manip, surface, n_surface, near, center, mvel,
               sc_ref, sc_cand, sc_status, sc_thickness, sc_margin, sc_exclude):
     """The sub-step's contacts: the manipulator moves by ``mvel · dt`` and its contact
     is resolved; then, with ``self_on``, the body's constraints against itself
-    (:func:`gradelastic_env.self_contact.self_contact_sweep`) and the manipulator's
+    (:func:`gradelastic_env.sim.self_contact.self_contact_sweep`) and the manipulator's
     contact again, in turn, until a sweep of the constraints projects nothing (at
     most ``CONSTRAINT_PASSES``), so that the step ends with the manipulator
     resolved. Returns the largest number of edges (triangles) the manipulator
@@ -506,7 +506,7 @@ class World:
     """An elastic body on a gradational mesh with its surroundings.
 
     Args:
-        mesh: the body (:func:`gradelastic_env.mesh.build_mesh`); its masses and
+        mesh: the body (:func:`gradelastic_env.sim.mesh.build_mesh`); its masses and
             element stiffnesses are used as they are.
         gravity: acceleration vector of length ``dim``, or ``None`` (no gravity).
         floor: height of a floor ``x[dim-1] >= floor`` or ``None``; ``floor_friction``
@@ -526,7 +526,7 @@ class World:
         parallel: use the ``prange`` kernels (``NUMBA_NUM_THREADS`` sets the threads).
         self_contact: keep the body from passing through itself: no element pressed
             inside out, no surface vertex through a surface edge
-            (:mod:`gradelastic_env.self_contact`); ``None`` (default): on in 2D, off
+            (:mod:`gradelastic_env.sim.self_contact`); ``None`` (default): on in 2D, off
             in 3D, where it is not implemented (``True`` raises). In 2D the
             manipulator is also resolved against every element side, not only the
             surface (:func:`element_sides`), so it cannot get inside the body.
@@ -556,7 +556,7 @@ class World:
         self_contact: bool | None = None,
     ):
         if not isinstance(mesh, Mesh):
-            raise ValueError(f"mesh must be a gradelastic_env.mesh.Mesh, got {type(mesh)!r}")
+            raise ValueError(f"mesh must be a gradelastic_env.sim.mesh.Mesh, got {type(mesh)!r}")
         if mesh.n_elements == 0:
             raise ValueError("mesh must have at least one element")
         self.mesh = mesh
@@ -910,7 +910,7 @@ class World:
         rotation is a way back to the rest shape for a body left alone, not a model
         of contact: a step in which the manipulator may touch the body untangles it
         first), every element has the one rotation that minimises the
-        body's energy (:func:`gradelastic_env.elastic.shared_rotation`: momentum and
+        body's energy (:func:`gradelastic_env.sim.elastic.shared_rotation`: momentum and
         angular momentum are kept, and a free body's only resting state is the rest
         shape), the linear-fit blend and plastic creep are off, and so is the
         self-contact, since the body must pass through itself to recover."""

@@ -22,7 +22,7 @@ Models, all on the same voxels, material and lumped masses:
   separates the sub-step's share of the error from the mesh's;
 * ``gradational-g{g}`` — the gradational mesh with grade ``g`` (0, 1, 2), no level cap;
   ``gradational-g{g}-m{M}`` with ``max_level = M``;
-* ``mass-spring``, ``linear-fem`` — :mod:`gradelastic_env.baselines`.
+* ``mass-spring``, ``linear-fem`` — :mod:`gradelastic_env.bench.baselines`.
 
 Error (DESIGN.md §7): at every recorded time (every control step of 1/30 s), the RMS
 distance between the model's surface vertices and the reference's vertices at the
@@ -51,10 +51,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..extras import require
+from ..sim.mesh import build_mesh
+from ..sim.voxels import make_shape
+from ..sim.world import Manipulator, SimulationDiverged, World
 from .baselines import LinearFEMWorld, MassSpringWorld
-from .mesh import build_mesh
-from .voxels import make_shape
-from .world import Manipulator, SimulationDiverged, World
 
 __all__ = [
     "Scene",
@@ -438,8 +439,7 @@ def markdown(rows: list[dict], peaks: list[dict], header: str = "") -> str:
 
 
 def plot(rows: list[dict], peaks: list[dict], path: Path) -> None:
-    import matplotlib
-
+    matplotlib = require("matplotlib", "the accuracy plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.ticker import NullFormatter

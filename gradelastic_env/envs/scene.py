@@ -1,4 +1,5 @@
-"""Scene settings: defaults from ``configs/scenes/<name>.yaml``, keyword overrides,
+"""Scene settings: defaults from ``scenes/<name>.yaml`` (package data beside this
+module, read with :mod:`importlib.resources`, so any install has them), keyword overrides,
 validation, and the choice of mesh under an element budget.
 
 Every scene parameter is a keyword of ``gymnasium.make``; unknown keywords and bad
@@ -10,17 +11,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from .mesh import Mesh, build_mesh
-from .voxels import SHAPES, VoxelError, load_voxels, make_shape
+from ..sim.mesh import Mesh, build_mesh
+from ..sim.voxels import SHAPES, VoxelError, load_voxels, make_shape
 
 __all__ = [
-    "SCENE_DIR",
+    "SCENE_PACKAGE",
+    "scene_names",
     "SceneError",
     "load_scene_defaults",
     "resolve_scene",
@@ -28,7 +31,8 @@ __all__ = [
     "MeshChoice",
 ]
 
-SCENE_DIR = Path(__file__).resolve().parent.parent / "configs" / "scenes"
+# The scene YAML files ship inside the package (package data), next to the envs.
+SCENE_PACKAGE = "gradelastic_env.envs.scenes"
 
 
 class SceneError(ValueError):
@@ -118,17 +122,24 @@ VALIDATORS = {
 }
 
 
+def scene_names() -> list[str]:
+    """The scenes shipped with the package (``scenes/*.yaml``)."""
+    folder = resources.files(SCENE_PACKAGE)
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
 def load_scene_defaults(scene: str) -> dict[str, Any]:
-    """The defaults of ``configs/scenes/<scene>.yaml``."""
-    path = SCENE_DIR / f"{scene}.yaml"
+    """The defaults of the packaged ``scenes/<scene>.yaml``."""
+    resource = resources.files(SCENE_PACKAGE).joinpath(f"{scene}.yaml")
     try:
-        text = path.read_text()
+        text = resource.read_text(encoding="utf-8")
     except FileNotFoundError:
-        available = sorted(p.stem for p in SCENE_DIR.glob("*.yaml"))
-        raise SceneError(f"no scene file {path} (scenes: {', '.join(available) or 'none'})") from None
+        raise SceneError(
+            f"no scene file {scene}.yaml in {SCENE_PACKAGE} (scenes: {', '.join(scene_names()) or 'none'})"
+        ) from None
     data = yaml.safe_load(text)
     if not isinstance(data, dict):
-        raise SceneError(f"scene file {path} must hold a mapping of keywords")
+        raise SceneError(f"scene file {scene}.yaml must hold a mapping of keywords")
     return data
 
 

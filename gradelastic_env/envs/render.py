@@ -3,7 +3,7 @@
 Elements are filled and shaded by their strain (the relative distance of their
 vertices from the goal shape), the surface loops drawn over them, then the rigid
 circle, the goal point or target outline, and the arena walls. Headless: nothing
-here opens a window; ``gradelastic_env.viewer`` shows these frames in a pygame
+here opens a window; ``gradelastic_env.envs.viewer`` shows these frames in a pygame
 window for ``render_mode="human"``. Imported only when a render mode asks for it.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
-from .mesh import Mesh
+from ..sim.mesh import Mesh
 
 __all__ = ["FrameRenderer", "element_strain_2d"]
 

@@ -1,8 +1,8 @@
 """Stability sweep (``gradelastic bench stability [--json]``; DESIGN.md §3, §7, issue 6).
 
-Every case runs the real :class:`~gradelastic_env.world.World` (or a registered
+Every case runs the real :class:`~gradelastic_env.sim.world.World` (or a registered
 environment) and records: ``finite`` (no non-finite value and no
-:class:`~gradelastic_env.world.SimulationDiverged` throughout), ``max_energy_rel``
+:class:`~gradelastic_env.sim.world.SimulationDiverged` throughout), ``max_energy_rel``
 (largest elastic + kinetic energy over the run divided by ``energy_ref``: the start's
 elastic + kinetic energy for a deformed start; when a manipulator drives the body,
 the larger of ``½ M v²`` of the body at the manipulator's top speed and the
@@ -33,7 +33,7 @@ gradational mesh):
 * ``start`` — mirrored (inside out), squashed flat (zero height) and randomly
   scrambled starts, 2D and 3D (ball 8 across; the scrambled 3D start also at full
   resolution and on a ball 16 across). These starts are *tangled*
-  (:attr:`~gradelastic_env.world.World.tangled`): they relax with one shared
+  (:attr:`~gradelastic_env.sim.world.World.tangled`): they relax with one shared
   rotation, and their energy is measured with it, until untangled;
 * ``extreme`` — ``E = 1e6`` with ``control_dt = 1/10`` and a 50 body lengths/s
   manipulator together (free and pinned);
@@ -58,10 +58,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..envs import ENV_IDS
+from ..sim.mesh import build_mesh
+from ..sim.voxels import make_shape
+from ..sim.world import HalfPlane, Manipulator, SimulationDiverged, World
 from .accuracy import rigid_residual
-from .mesh import build_mesh
-from .voxels import make_shape
-from .world import HalfPlane, Manipulator, SimulationDiverged, World
 
 __all__ = ["run_stability", "shape_deviation", "relax_case", "sweep_case", "env_case", "main"]
 
@@ -270,8 +271,6 @@ def env_case(env_id: str, steps: int, seed: int = 0, energy_every: int = 10, **k
     """Random actions for ``steps`` env steps (reset on episode end)."""
     import gymnasium as gym
 
-    import gradelastic_env  # noqa: F401  (registers the ids)
-
     env = gym.make(env_id, **kwargs)
     base = env.unwrapped
     rng = np.random.default_rng(seed)
@@ -373,10 +372,8 @@ def _cases(quick: bool):
     cases.append(("extreme pinned", lambda: sweep_case(
         "E=1e6, control_dt=1/10, manipulator 50 body lengths/s, pinned", "extreme", speed=50.0,
         stiffness=1e6, control_dt=0.1, wall=True)))
-    import gradelastic_env
-
     n_steps = 2000 if quick else 100_000
-    for env_id in gradelastic_env.ENV_IDS:
+    for env_id in ENV_IDS:
         cases.append((env_id, lambda env_id=env_id: env_case(env_id, n_steps)))
     cases.append(("push fast", lambda: env_case(
         "GradElastic/Push-v0", n_steps // 10, manipulator_speed=20.0)))

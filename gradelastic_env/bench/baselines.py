@@ -31,8 +31,8 @@ as the full-resolution elastic-element model (DESIGN.md §7, issue 6).
 Both use the reference mesh's lumped masses (``Mesh.vertex_mass`` of the
 ``max_level = 0`` mesh), the same rigid-motion-sparing damping per voxel, table drag /
 friction, half-plane floor and walls and the manipulator contact
-(:func:`gradelastic_env.contact.circle_contact` / ``sphere_contact``) as the
-:class:`~gradelastic_env.world.World`, and symplectic Euler at their own stable
+(:func:`gradelastic_env.sim.contact.circle_contact` / ``sphere_contact``) as the
+:class:`~gradelastic_env.sim.world.World`, and symplectic Euler at their own stable
 sub-step ``dt = safety_factor · dt_el`` with ``dt_el`` from the Gershgorin bound of
 ``M⁻¹K`` (``ω² ≤ max_i Σ_j |K_ij| / m_i``; for springs ``2 Σ_s K_s / m_i``),
 damping included as in the World, and the manipulator's no-tunnelling bound.
@@ -46,7 +46,7 @@ Array layout (``V`` vertices, ``d`` dims, ``C`` voxels/cells, ``S`` springs):
 * ``ke (d·2**d, d·2**d)`` — the element stiffness matrix, rows ``slot·d + axis``;
 * ``force (V, d)`` — workspace, the total force on each vertex;
 * ``plane_normal (P, d)``, ``plane_offset (P,)``, ``plane_friction (P,)`` as in
-  :mod:`gradelastic_env.elastic`.
+  :mod:`gradelastic_env.sim.elastic`.
 """
 
 from __future__ import annotations
@@ -59,11 +59,11 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from . import contact as _contact_module
-from .contact import circle_contact, manipulator_substep_bound, sphere_contact, surface_triangles
-from .elastic import angular_velocity_3d
-from .mesh import Mesh, build_mesh
-from .world import HalfPlane, Manipulator, SimulationDiverged, StepResult
+from ..sim import contact as _contact_module
+from ..sim.contact import circle_contact, manipulator_substep_bound, sphere_contact, surface_triangles
+from ..sim.elastic import angular_velocity_3d
+from ..sim.mesh import Mesh, build_mesh
+from ..sim.world import HalfPlane, Manipulator, SimulationDiverged, StepResult
 
 __all__ = [
     "BASELINES",
@@ -408,7 +408,7 @@ def _energy_only(model, x, rest, springs, rest_length, spring_k, cells, ke, forc
 
 def _tie_cache_to(dispatcher, *modules) -> None:
     """Fold the source stamps of ``modules`` into ``dispatcher``'s numba cache key, so
-    an edit of :mod:`gradelastic_env.contact` recompiles :func:`_advance` instead of
+    an edit of :mod:`gradelastic_env.sim.contact` recompiles :func:`_advance` instead of
     loading a stale cached copy (numba keys a cache on the function's own file only).
     Uses numba's cache internals; if they change, numba's own behaviour applies."""
     try:
@@ -432,10 +432,10 @@ _tie_cache_to(_advance, _contact_module)
 
 class LatticeWorld:
     """Common driver of the two baselines; the same settings and stepping API as
-    :class:`gradelastic_env.world.World` where they apply (``step``, ``positions``,
+    :class:`gradelastic_env.sim.world.World` where they apply (``step``, ``positions``,
     ``velocities``, ``set_positions``, ``manipulator_position/velocity``,
     ``substeps_for``, ``dt_max``, ``reset``, energies; divergence raises
-    :class:`~gradelastic_env.world.SimulationDiverged` after rolling back)."""
+    :class:`~gradelastic_env.sim.world.SimulationDiverged` after rolling back)."""
 
     model_id = -1
     name = ""

@@ -8,15 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .mesh import Mesh
+from ..extras import require
+from ..sim.mesh import Mesh
 
 
 def save_mesh_png(mesh: Mesh, path: str | Path, dpi: int = 150) -> Path:
     """Draw a 2D mesh into a PNG file and return its path."""
     if mesh.dim != 2:
         raise ValueError(f"a mesh picture needs a 2D mesh, got dim={mesh.dim}")
-    import matplotlib
-
+    matplotlib = require("matplotlib", "a mesh picture")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection, PolyCollection

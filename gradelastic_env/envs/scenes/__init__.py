@@ -1,0 +1,1 @@
+"""Scene defaults (YAML package data), one file per scene."""
