@@ -4,11 +4,6 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-# numba's cache (cache=True) is keyed on each kernel's own file only: a kernel that
-# calls kernels of another module keeps stale machine code when that module
-# changes. Drop the package's cache whenever any of its sources is newer.
-NUMBA_STAMP := gradelastic_env/__pycache__/.numba-sources
-PACKAGE_SOURCES := $(wildcard gradelastic_env/*.py gradelastic_env/*/*.py)
 
 .PHONY: test demo install lint clean clean-cache
 
@@ -20,17 +15,13 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-$(NUMBA_STAMP): $(PACKAGE_SOURCES)
-	find gradelastic_env -name '*.nbi' -delete -o -name '*.nbc' -delete
-	mkdir -p $(dir $@) && touch $@
-
-test: $(STAMP) $(NUMBA_STAMP)
+test: $(STAMP)
 	$(PY) -m pytest -q
 
 # The main job: the paper's reduced sphere, then PPO on Push-v0 (1.2M steps, 8-9 minutes on
 # 2 cores), evaluated against the random policy on the same 100 episodes.
 DEMO_RUN := runs/demo_push
-demo: $(STAMP) $(NUMBA_STAMP)
+demo: $(STAMP)
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 3 --size 10
 	mkdir -p runs
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 2 --size 32 --png runs/demo_mesh_ball2d.png
@@ -42,9 +33,11 @@ demo: $(STAMP) $(NUMBA_STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# numba's cache (cache=True): a kernel that calls another module's kernels is keyed
+# on their sources too (gradelastic_env/sim/numba_cache.py), so an edit recompiles
+# what it must; this drops the whole cache by hand.
 clean-cache:
 	find gradelastic_env -name '*.nbi' -delete -o -name '*.nbc' -delete
-	rm -f $(NUMBA_STAMP)
 
 clean: clean-cache
 	rm -rf $(VENV) build *.egg-info

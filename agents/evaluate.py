@@ -137,8 +137,8 @@ def evaluate_run(run_dir, episodes=20, policy="trained", deterministic=False, vi
         for key in FINAL_KEYS:
             if key in info:
                 row[key] = float(info[key])
-        if "target" in info:
-            row["target"] = info["target"]
+        if "target_index" in info:  # Shape: the drawn target's name, for per-target success
+            row["target"] = env.unwrapped.config["targets"][int(info["target_index"])]
         rows.append(row)
     fps = env.metadata.get("render_fps", 20)
     env.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -92,21 +94,53 @@ class Kern:
 
     def forces(self, x, v=None, damping=0.0, beta=0.0, plastic=False, yield_strain=0.0,
                creep_dt=0.0, cap=1.0, max_iter=100, tol=1e-14, parallel=False):
+        """The element pass of the world's kernels; ``parallel``: in the chunks the
+        ``prange`` loop splits it into (two threads)."""
         v = np.zeros_like(x) if v is None else v
         m = self.mesh
-        fn = el.element_pass_parallel if parallel else el.element_pass
-        energy = fn(x, v, m.element_offsets, m.element_vertices, self.q, self.q0,
-                    m.element_stiffness, self.share, self.rest_det, self.rot, self.ef, self.ee,
-                    damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol)
-        return self.ef.copy(), energy
+        for lo, hi in chunks(m.n_elements, parallel):
+            element_range(lo, hi, x, v, m.element_offsets, m.element_vertices, self.q, self.q0,
+                          m.element_stiffness, self.share, self.rest_det, self.rot, self.ef,
+                          self.ee, damping, beta, plastic, yield_strain, creep_dt, cap,
+                          max_iter, tol)
+        return self.ef.copy(), el.sum_energy(self.ee)
 
     def step(self, x, v, dt, damping=0.0, parallel=False, **kw):
         self.forces(x, v, damping=damping, parallel=parallel, **kw)
         m = self.mesh
-        fn = el.vertex_pass_parallel if parallel else el.vertex_pass
         d = m.dim
-        fn(x, v, self.inv_mass, m.vertex_incidence_offsets, m.vertex_incidence, self.ef,
-           np.zeros(d), False, dt, 0.0, 0.0, np.zeros((0, d)), np.zeros(0), np.zeros(0))
+        for lo, hi in chunks(m.n_vertices, parallel):
+            vertex_range(lo, hi, x, v, self.inv_mass, m.vertex_incidence_offsets,
+                         m.vertex_incidence, self.ef, np.zeros(d), False, dt, 0.0, 0.0,
+                         np.zeros((0, d)), np.zeros(0), np.zeros(0))
+
+
+def chunks(n, parallel, threads=2):
+    """The ranges a pass runs over: all at once, or the ``prange`` chunks."""
+    if not parallel:
+        return [(0, n)]
+    nc = el.n_chunks(n, threads)
+    return [(n * c // nc, n * (c + 1) // nc) for c in range(nc)]
+
+
+def element_range(lo, hi, x, v, offsets, verts, q, q0, k, share, rest_det, rot, ef, ee,
+                  damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol):
+    if x.shape[1] == 2:
+        el.element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, share, rest_det, rot, ef, ee,
+                            damping, beta, plastic, yield_strain, creep_dt, cap, True, False)
+    else:
+        el.element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, share, rest_det, rot, ef, ee,
+                            damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol,
+                            False)
+
+
+def vertex_range(lo, hi, x, v, *args):
+    (el.vertex_range_2d if x.shape[1] == 2 else el.vertex_range_3d)(lo, hi, x, v, *args)
+
+
+def vertex_pass(x, v, *args, parallel=False):
+    for lo, hi in chunks(x.shape[0], parallel):
+        vertex_range(lo, hi, x, v, *args)
 
 
 def random_rotation(d, rng):
@@ -379,7 +413,7 @@ def test_vertex_pass_half_plane_and_table_friction():
     ef = np.zeros((0, 2))
     normal = np.array([[0.0, 1.0]])
     dt = 0.01
-    el.vertex_pass(x, v, inv_mass, vinc_off, vinc, ef, np.zeros(2), False, dt, 0.0, 0.0,
+    vertex_pass(x, v, inv_mass, vinc_off, vinc, ef, np.zeros(2), False, dt, 0.0, 0.0,
                    normal, np.array([0.0]), np.array([0.25]))
     assert x[0, 1] == 0.0  # projected onto the floor
     assert v[0, 1] == 0.0  # approaching velocity removed
@@ -387,7 +421,7 @@ def test_vertex_pass_half_plane_and_table_friction():
     assert v[1, 0] == 3.0 and x[1, 1] == 1.0  # above the floor: untouched
     # table friction decelerates by μg·dt and never reverses the motion
     v = np.array([[0.05, 0.0], [3.0, 4.0]])
-    el.vertex_pass(x, v, inv_mass, vinc_off, vinc, ef, np.zeros(2), False, dt, 0.0, 10.0,
+    vertex_pass(x, v, inv_mass, vinc_off, vinc, ef, np.zeros(2), False, dt, 0.0, 10.0,
                    np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     assert v[0, 0] == 0.0
     np.testing.assert_allclose(v[1], np.array([3.0, 4.0]) * (5.0 - 0.1) / 5.0)
@@ -436,7 +470,7 @@ def test_vertex_pass_matches_numpy_reference(mesh, parallel):
     offsets = normals @ centre - 2.0  # planes cutting through the body
     mus = np.array([0.0, 0.3, 2.0])
     dt = 0.05
-    fn = el.vertex_pass_parallel if parallel else el.vertex_pass
+    fn = functools.partial(vertex_pass, parallel=parallel)
     for drag, mu_table in ((0.0, 0.0), (0.7, 3.0)):
         xr, vr = ref_vertex_step(x, v, inv_mass, mesh.vertex_incidence_offsets,
                                  mesh.vertex_incidence, ef, gravity, dt, drag, mu_table,

@@ -188,7 +188,7 @@ def test_element_budget_picks_the_most_accurate_mesh_that_fits():
     choice = base.mesh_choice
     assert choice.budget == 150 and "budget=150" in repr(base)
     _, info = env.reset(seed=0)
-    assert info["elements"] == base.mesh.n_elements and "budget=150" in info["mesh"]
+    assert info["elements"] == base.mesh.n_elements
     bigger = gym.make("GradElastic/Push-v0", element_budget=600).unwrapped
     assert bigger.mesh.n_elements <= 600
     assert bigger.mesh.n_voxels >= base.mesh.n_voxels
@@ -199,16 +199,22 @@ def test_element_budget_picks_the_most_accurate_mesh_that_fits():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        ({"bogus": 1}, "unknown keyword argument.*'bogus'.*allowed: shape"),
         ({"stiffness": -1.0}, "stiffness must be a positive finite number"),
+        ({"density": "heavy"}, "density must be a positive finite number"),
         ({"control_dt": float("nan")}, "control_dt must be a positive finite number"),
+        ({"damping": -1.0}, "damping must be a finite number >= 0"),
+        ({"table_friction": float("inf")}, "table_friction must be a finite number >= 0"),
         ({"size": 1}, "size must be an integer >= 2"),
         ({"shape": "blob"}, "shape must be one of ball, box, lshape, ring, star"),
         ({"grade": -1}, "grade must be an integer >= 0"),
-        ({"poisson": 1.5}, r"poisson must be in \[0, 1\)"),
+        ({"max_level": 1.5}, "max_level must be an integer >= 0 or None"),
+        ({"volume_blend": 1.0}, r"volume_blend must be a number in \[0, 1\)"),
         ({"manipulator_radius": 0.9}, "manipulator_radius"),
+        ({"manipulator_radius": 0.0}, "manipulator_radius must be a positive finite number"),
+        ({"manipulator_friction": -0.1}, "manipulator_friction must be a finite number >= 0"),
+        ({"manipulator_speed": 0.0}, "manipulator_speed must be a positive finite number"),
+        ({"element_budget": 0}, "element_budget must be an integer >= 1 or null"),
         ({"render_mode": "video"}, "render_mode must be one of"),
-        ({"plastic_yield": 0.1}, "unknown keyword argument.*'plastic_yield'"),
     ],
 )
 def test_invalid_keywords_raise_value_error_naming_them(kwargs, match):
@@ -216,14 +222,45 @@ def test_invalid_keywords_raise_value_error_naming_them(kwargs, match):
         gym.make("GradElastic/Push-v0", **kwargs)
 
 
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("keyword", ["frameskip", "bogus", "poisson"])
+def test_unknown_keywords_raise_type_error_in_pythons_words(env_id, keyword):
+    """Frameworks probe ``gym.make`` with extra keywords and fall back on exactly this."""
+    name = type(gym.make(env_id).unwrapped).__name__
+    with pytest.raises(TypeError, match=rf"^{name}\.__init__\(\) got an unexpected keyword "
+                                        rf"argument '{keyword}'; allowed: shape, size"):
+        gym.make(env_id, **{keyword: 1})
+
+
+def test_a_task_keyword_of_another_task_is_unknown():
+    with pytest.raises(TypeError, match="unexpected keyword argument 'plastic_yield'"):
+        gym.make("GradElastic/Push-v0", plastic_yield=0.1)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_info_holds_numbers_and_arrays_only(env_id):
+    env = gym.make(env_id)
+    _, info = env.reset(seed=0)
+    infos = [info]
+    for _ in range(3):
+        infos.append(env.step(env.action_space.sample())[4])
+    for info in infos:
+        for key, value in info.items():
+            assert isinstance(value, (bool, int, float, np.ndarray, np.number, np.bool_)), (key, value)
+    assert "elements=" in repr(env.unwrapped)  # the mesh's description lives in repr
+
+
 @pytest.mark.parametrize(
     "kwargs,match",
     [
         ({"targets": []}, "targets must be a non-empty list of names"),
         ({"targets": "flat_0.5"}, "targets must be a non-empty list of names"),
-        ({"targets": ["blob"]}, "targets: unknown target 'blob'; allowed: ellipse_R"),
-        ({"targets": ["flat_x"]}, "targets: target 'flat_x' needs a number"),
-        ({"success_threshold": 1.5}, r"success_threshold is an IoU: it must be in \(0, 1\]"),
+        ({"targets": ["blob"]},
+         r"targets must be a list of target kinds \(unknown target 'blob'; allowed: ellipse_R"),
+        ({"targets": ["flat_x"]}, r"targets must be a list of target kinds \(target 'flat_x' needs a number"),
+        ({"success_threshold": 1.5}, r"success_threshold must be a number in \(0, 1\]"),
+        ({"plastic_creep": -1.0}, "plastic_creep must be a finite number >= 0"),
+        ({"plastic_cap": "big"}, "plastic_cap must be a finite number >= 0"),
     ],
 )
 def test_invalid_shape_keywords_name_them(kwargs, match):
@@ -236,10 +273,12 @@ def test_shape_targets_keyword_sets_the_family():
 
     env = gym.make("GradElastic/Shape-v0").unwrapped
     assert env.config["targets"] == TARGETS
-    seen = {env.reset(seed=s)[1]["target"] for s in range(40)}
+    seen = {TARGETS[env.reset(seed=s)[1]["target_index"]] for s in range(40)}
     assert seen == set(TARGETS)
     hard = gym.make("GradElastic/Shape-v0", targets=["ellipse_1.4", "squeeze_0.7"]).unwrapped
-    seen = {hard.reset(seed=s)[1]["target"] for s in range(20)}
+    seen = {hard.reset(seed=s)[1]["target_index"] for s in range(20)}
+    assert seen == {0, 1}
+    seen = {hard.reset(seed=s) and hard.target_kind for s in range(20)}
     assert seen == {"ellipse_1.4", "squeeze_0.7"}
     for s in range(10):  # every default target starts below the success threshold
         _, info = env.reset(seed=s)

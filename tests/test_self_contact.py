@@ -9,9 +9,10 @@ import pytest
 
 import gradelastic_env  # noqa: F401  (registers the ids)
 from gradelastic_env.sim import self_contact as sc
+from gradelastic_env.sim.contact import element_sides
 from gradelastic_env.sim.mesh import build_mesh
 from gradelastic_env.sim.voxels import make_shape
-from gradelastic_env.sim.world import Manipulator, World, WorldState, element_sides
+from gradelastic_env.sim.world import Manipulator, World, WorldState
 
 
 def ball(size=12, stiffness=100.0):

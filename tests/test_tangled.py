@@ -10,15 +10,9 @@ from gradelastic_env.bench import stability as S
 from gradelastic_env.bench.stability import _start, shape_deviation
 from gradelastic_env.sim import elastic as el
 from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.tangled import TANGLED_ANGLE, TANGLED_SETTLED
 from gradelastic_env.sim.voxels import make_shape
-from gradelastic_env.sim.world import (
-    TANGLED_ANGLE,
-    TANGLED_SETTLED,
-    HalfPlane,
-    Manipulator,
-    Plasticity,
-    World,
-)
+from gradelastic_env.sim.world import HalfPlane, Manipulator, Plasticity, World
 
 
 def ball(dim, size):
@@ -162,7 +156,7 @@ def test_tangled_energy_is_the_shared_rotations_and_not_below_the_own():
 def test_no_plastic_creep_or_volume_blend_while_tangled():
     mesh = ball(2, 12)
     X = np.asarray(mesh.rest_positions)
-    w = World(mesh, damping=8.0, beta=0.5, plasticity=Plasticity(yield_strain=0.01))
+    w = World(mesh, damping=8.0, volume_blend=0.5, plasticity=Plasticity(yield_strain=0.01))
     w.set_positions(_start("scrambled", X, 1))
     q0 = np.array(w.rest_offsets)
     while w.tangled:

@@ -100,8 +100,13 @@ def _stored(prefix: str) -> dict[str, np.ndarray]:
         return {k[len(prefix) + 1 :]: stored[k] for k in stored.files if k.startswith(prefix + "/")}
 
 
+# Info entries added since the recording: Shape's target name became a number
+# (info holds numbers only), which the recording, skipping strings, did not hold.
+ADDED_SINCE_RECORDING = {"info/target_index"}
+
+
 def _assert_identical(expected: dict, got: dict) -> None:
-    assert sorted(got) == sorted(expected)
+    assert set(got) - ADDED_SINCE_RECORDING == set(expected)
     for key, value in expected.items():
         assert got[key].shape == value.shape, key
         assert np.array_equal(got[key], value), f"{key} differs from the recorded trajectory"

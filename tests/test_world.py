@@ -75,24 +75,55 @@ def rigid_residual(world):
     "kwargs,name",
     [
         (dict(damping=-1.0), "damping"),
-        (dict(beta=1.5), "beta"),
+        (dict(volume_blend=1.0), "volume_blend"),
         (dict(safety_factor=2.0), "safety_factor"),
         (dict(control_dt=0.0), "control_dt"),
         (dict(gravity=(0.0, 0.0, 1.0)), "gravity"),
         (dict(table_friction=float("nan")), "table_friction"),
         (dict(rotation_iterations=0), "rotation_iterations"),
-        (dict(walls=[HalfPlane((0.0, 0.0), 0.0)]), "walls[0].normal"),
+        (dict(walls=[HalfPlane((0.0, 0.0, 1.0), 0.0)]), "walls[0].normal"),
         (dict(walls=[(1.0, 0.0)]), "walls[0]"),
         (dict(floor=0.0, floor_friction=-1), "floor_friction"),
-        (dict(plasticity=Plasticity(creep=0.0)), "plasticity.creep"),
-        (dict(manipulator=Manipulator(radius=0.0, position=(0, 0))), "manipulator.radius"),
+        (dict(floor=float("inf")), "floor"),
+        (dict(plasticity="soft"), "plasticity"),
         (dict(manipulator=Manipulator(radius=1.0, position=(0, 0, 0))), "manipulator.position"),
         (dict(parallel="yes"), "parallel"),
+        (dict(self_contact=1), "self_contact"),
     ],
 )
 def test_invalid_settings_name_the_parameter(kwargs, name):
-    with pytest.raises(ValueError, match=name.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ValueError, match=name.replace("[", r"\[").replace("]", r"\]") + " must be"):
         World(ball(2), **kwargs)
+
+
+@pytest.mark.parametrize(
+    "make,message",
+    [
+        (lambda: HalfPlane((0.0, 0.0), 0.0), "HalfPlane.normal must be a non-zero finite vector"),
+        (lambda: HalfPlane((0.0, 1.0), float("nan")), "HalfPlane.offset must be a finite number"),
+        (lambda: HalfPlane((0.0, 1.0), 0.0, -0.1), "HalfPlane.friction must be a finite number >= 0"),
+        (lambda: Plasticity(creep=-1.0), "Plasticity.creep must be a finite number >= 0"),
+        (lambda: Plasticity(cap=float("inf")), "Plasticity.cap must be a finite number >= 0"),
+        (lambda: Manipulator(radius=0.0, position=(0, 0)), "Manipulator.radius must be a positive"),
+        (lambda: Manipulator(radius=1.0, position=(0, "a")), "Manipulator.position must be a finite"),
+        (lambda: Manipulator(1.0, (0, 0), step_fraction=0.0),
+         r"Manipulator.step_fraction must be a number in \(0, 1\]"),
+    ],
+)
+def test_settings_objects_check_themselves(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
+def test_plasticity_at_zero_creep_or_cap_keeps_the_rest_shape():
+    for plasticity in (Plasticity(yield_strain=0.0, creep=0.0), Plasticity(yield_strain=0.0, cap=0.0)):
+        w = World(ball(2), plasticity=plasticity, damping=1.0)
+        x = w.positions.copy()
+        x[:, 1] *= 0.7  # squashed far past the yield
+        w.set_positions(x)
+        for _ in range(5):
+            w.step()
+        np.testing.assert_array_equal(w.rest_offsets, w.mesh.element_rest_offsets)
 
 
 def test_substeps_follow_the_stability_bound():
@@ -382,7 +413,7 @@ def _busy_world(dim, **kw):
     pos = np.full(dim, 3.0)
     pos[0] = -1.5
     return World(ball(dim), gravity=g, floor=-1.0, damping=1.0, control_dt=0.03,
-                 plasticity=Plasticity(), beta=0.3,
+                 plasticity=Plasticity(), volume_blend=0.3,
                  manipulator=Manipulator(radius=1.0, position=pos, max_speed=5.0), **kw)
 
 
@@ -543,7 +574,7 @@ def test_step_result_energies_match_the_world(dim):
 def test_serial_and_parallel_agree_on_a_large_3d_mesh():
     mesh = build_mesh(make_shape("box", 3, 24), max_level=0, stiffness=1000.0)
     assert mesh.n_elements > 10_000
-    kw = dict(gravity=(0.0, 0.0, -9.81), floor=-0.5, damping=1.0, beta=0.3,
+    kw = dict(gravity=(0.0, 0.0, -9.81), floor=-0.5, damping=1.0, volume_blend=0.3,
               plasticity=Plasticity(yield_strain=0.01), control_dt=0.01)
     rng = np.random.default_rng(4)
     x0 = np.asarray(mesh.rest_positions) + 0.05 * rng.normal(size=(mesh.n_vertices, 3))

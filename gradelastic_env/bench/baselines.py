@@ -53,17 +53,22 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 from collections.abc import Sequence
 
 import numpy as np
 from numba import njit
 
 from ..sim import contact as _contact_module
-from ..sim.contact import circle_contact, manipulator_substep_bound, sphere_contact, surface_triangles
+from ..sim import elastic as _elastic_module
+from ..sim.base import WorldBase
+from ..sim.checks import ParameterError
+from ..sim.contact import circle_contact, sphere_contact, surface_triangles
 from ..sim.elastic import angular_velocity_3d
 from ..sim.mesh import Mesh, build_mesh
-from ..sim.world import HalfPlane, Manipulator, SimulationDiverged, StepResult
+from ..sim.numba_cache import tie_cache_to_callees
+from ..sim.settings import HalfPlane, Manipulator
+from ..sim.state import SimulationDiverged, StepResult
+from ..sim.stepping import stable_dt
 
 __all__ = [
     "BASELINES",
@@ -406,23 +411,7 @@ def _energy_only(model, x, rest, springs, rest_length, spring_k, cells, ke, forc
     return fem_forces(x, rest, cells, ke, force)
 
 
-def _tie_cache_to(dispatcher, *modules) -> None:
-    """Fold the source stamps of ``modules`` into ``dispatcher``'s numba cache key, so
-    an edit of :mod:`gradelastic_env.sim.contact` recompiles :func:`_advance` instead of
-    loading a stale cached copy (numba keys a cache on the function's own file only).
-    Uses numba's cache internals; if they change, numba's own behaviour applies."""
-    try:
-        cache_file = dispatcher._cache._cache_file
-        stamps = [cache_file._source_stamp]
-        for module in modules:
-            st = os.stat(module.__file__)
-            stamps.append((os.path.basename(module.__file__), st.st_mtime, st.st_size))
-        cache_file._source_stamp = tuple(stamps)
-    except (AttributeError, OSError, TypeError):
-        pass
-
-
-_tie_cache_to(_advance, _contact_module)
+tie_cache_to_callees(_advance, _contact_module, _elastic_module)
 
 
 # ----------------------------------------------------------------------------------
@@ -430,12 +419,15 @@ _tie_cache_to(_advance, _contact_module)
 # ----------------------------------------------------------------------------------
 
 
-class LatticeWorld:
-    """Common driver of the two baselines; the same settings and stepping API as
-    :class:`gradelastic_env.sim.world.World` where they apply (``step``, ``positions``,
-    ``velocities``, ``set_positions``, ``manipulator_position/velocity``,
-    ``substeps_for``, ``dt_max``, ``reset``, energies; divergence raises
-    :class:`~gradelastic_env.sim.world.SimulationDiverged` after rolling back)."""
+class LatticeWorld(WorldBase):
+    """Common driver of the two baselines. The surroundings (gravity, floor, walls,
+    table, manipulator), their checks, the state accessors, the energies and the
+    sub-step arithmetic are :class:`~gradelastic_env.sim.base.WorldBase`'s, as for
+    :class:`gradelastic_env.sim.world.World`: the same settings and stepping API
+    where they apply (``step``, ``positions``, ``velocities``, ``set_positions``,
+    ``manipulator_position/velocity``, ``substeps_for``, ``dt_max``, ``reset``,
+    energies; divergence raises :class:`~gradelastic_env.sim.state.SimulationDiverged`
+    after rolling back)."""
 
     model_id = -1
     name = ""
@@ -456,37 +448,16 @@ class LatticeWorld:
         manipulator: Manipulator | None = None,
         energy_blowup: float = 1e3,
     ):
+        if not isinstance(mesh, Mesh):
+            raise ParameterError("mesh", "a gradelastic_env.sim.mesh.Mesh", type(mesh))
         mesh = reference_mesh(mesh)
-        self.mesh = mesh
-        d = self.dim = mesh.dim
-        self.control_dt = float(control_dt)
-        self.safety_factor = float(safety_factor)
-        self.damping = float(damping)
-        self.table_drag = float(table_drag)
-        self.table_friction = float(table_friction)
-        self.energy_blowup = float(energy_blowup)
-        self.gravity = None if gravity is None else np.asarray(gravity, dtype=np.float64)
-        planes = []
-        if floor is not None:
-            up = np.zeros(d)
-            up[-1] = 1.0
-            planes.append(HalfPlane(up, float(floor), floor_friction))
-        planes += list(walls)
-        normals = np.zeros((len(planes), d))
-        offs = np.zeros(len(planes))
-        mus = np.zeros(len(planes))
-        for i, p in enumerate(planes):
-            n = np.asarray(p.normal, dtype=np.float64)
-            norm = float(np.linalg.norm(n))
-            normals[i] = n / norm
-            offs[i] = float(p.offset) / norm
-            mus[i] = float(p.friction)
-        self._plane_normal, self._plane_offset, self._plane_friction = normals, offs, mus
-        self.manipulator = manipulator
-        self._center = np.zeros(d)
-        self._mvel = np.zeros(d)
+        self._init_surroundings(
+            mesh, gravity=gravity, floor=floor, floor_friction=floor_friction, walls=walls,
+            table_friction=table_friction, table_drag=table_drag, damping=damping,
+            control_dt=control_dt, safety_factor=safety_factor, manipulator=manipulator,
+            energy_blowup=energy_blowup)
+        d = self.dim
         if manipulator is not None:
-            self._center[:] = np.asarray(manipulator.position, dtype=np.float64)
             self._surface = (np.ascontiguousarray(mesh.surface_edges, dtype=np.int64) if d == 2
                              else surface_triangles(mesh.surface_faces))
         else:
@@ -494,9 +465,7 @@ class LatticeWorld:
 
         self._rest = np.ascontiguousarray(mesh.rest_positions, dtype=np.float64)
         self._cells = voxel_cells(mesh)
-        mass = np.asarray(mesh.vertex_mass, dtype=np.float64)
-        self._mass = mass.copy()
-        self._inv_mass = np.where(mass > 0, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
+        self._init_mass(mesh.vertex_mass)
         self._mass_share = np.full(len(self._cells), mesh.density * mesh.voxel_size**d / (1 << d))
         self.mu = shear_modulus(mesh)
         h = mesh.voxel_size
@@ -517,7 +486,6 @@ class LatticeWorld:
                                 minlength=mesh.n_vertices)
             omega2 = np.max(bound * self._inv_mass)
         self._omega = float(math.sqrt(omega2))
-        self._gravity_arr = np.zeros(d) if self.gravity is None else self.gravity.copy()
         self._force = np.zeros((mesh.n_vertices, d))
         self._force_step = np.zeros(d)
         self._force_sum = np.zeros(d)
@@ -526,16 +494,9 @@ class LatticeWorld:
         self._x = self._rest.copy()
         self._v = np.zeros_like(self._x)
         self.time = 0.0
-        w = self._omega
-        g = self.damping + self.table_drag
-        dt = (-g + math.sqrt(g * g + 4.0 * w * w)) / (w * w)
-        dt *= self.safety_factor
-        m = manipulator
-        if m is not None and m.max_speed > 0.0:
-            dt = min(dt, manipulator_substep_bound(m.max_speed, m.radius, h, m.step_fraction))
-        self.dt_max = dt
+        self.dt_max = stable_dt(self._omega, self.damping + self.table_drag, self.safety_factor,
+                                manipulator, h)
 
-    # --- state -------------------------------------------------------------------
     def reset(self) -> None:
         np.copyto(self._x, self._rest)
         self._v.fill(0.0)
@@ -544,85 +505,16 @@ class LatticeWorld:
             self._center[:] = np.asarray(self.manipulator.position, dtype=np.float64)
         self.time = 0.0
 
-    @property
-    def positions(self) -> np.ndarray:
-        view = self._x.view()
-        view.flags.writeable = False
-        return view
-
-    @property
-    def velocities(self) -> np.ndarray:
-        view = self._v.view()
-        view.flags.writeable = False
-        return view
-
-    def set_positions(self, positions, velocities=None) -> None:
-        x = np.asarray(positions, dtype=np.float64)
-        if x.shape != self._x.shape or not np.all(np.isfinite(x)):
-            raise ValueError(f"positions must be finite with shape {self._x.shape}")
-        np.copyto(self._x, x)
-        if velocities is None:
-            self._v.fill(0.0)
-        else:
-            np.copyto(self._v, np.asarray(velocities, dtype=np.float64))
-
-    @property
-    def manipulator_position(self) -> np.ndarray:
-        return self._center.copy()
-
-    @manipulator_position.setter
-    def manipulator_position(self, value) -> None:
-        self._center[:] = np.asarray(value, dtype=np.float64)
-
-    @property
-    def manipulator_velocity(self) -> np.ndarray:
-        return self._mvel.copy()
-
-    @manipulator_velocity.setter
-    def manipulator_velocity(self, value) -> None:
-        vel = np.asarray(value, dtype=np.float64).copy()
-        speed = float(np.linalg.norm(vel))
-        vmax = self.manipulator.max_speed
-        if speed > vmax:
-            vel *= vmax / speed
-        self._mvel[:] = vel
-
-    # --- energies ------------------------------------------------------------------
     def elastic_energy(self) -> float:
         return float(_energy_only(self.model_id, self._x, self._rest, self._springs,
                                   self._rest_length, self._spring_k, self._cells, self._ke,
                                   self._force))
 
-    def kinetic_energy(self) -> float:
-        return float(0.5 * np.sum(self._mass[:, None] * self._v**2))
-
-    def potential_energy(self) -> float:
-        if self.gravity is None:
-            return 0.0
-        return float(-np.sum(self._mass * (self._x @ self.gravity)))
-
-    def substeps_for(self, control_dt: float | None = None) -> tuple[int, float]:
-        T = self.control_dt if control_dt is None else float(control_dt)
-        n = max(1, math.ceil(T / self.dt_max - 1e-9))
-        return n, T / n
-
-    def _energy_limit(self, T: float, e0: float, k0: float) -> float:
-        M = float(self._mass.sum())
-        vmax = float(np.sqrt(np.max(np.sum(self._v**2, axis=1))))
-        if self.manipulator is not None:
-            vmax = max(vmax, self.manipulator.max_speed)
-        g = 0.0 if self.gravity is None else float(np.linalg.norm(self.gravity))
-        scale = (e0 + k0 + self._collapse_energy
-                 + M * (0.5 * vmax**2 + g * (self._extent + vmax * T + 0.5 * g * T * T)))
-        return self.energy_blowup * scale
-
     def step(self, control_dt: float | None = None) -> StepResult:
         n_sub, dt = self.substeps_for(control_dt)
         T = n_sub * dt
         backup = (self._x.copy(), self._v.copy(), self._center.copy())
-        e0 = self.elastic_energy()
-        k0 = self.kinetic_energy()
-        limit = self._energy_limit(T, e0, k0)
+        limit = self.energy_limit(T, self.elastic_energy(), self.kinetic_energy())
         self._force_sum.fill(0.0)
         done, energy, contacts = _advance(
             self.model_id, n_sub, dt, self._x, self._v, self._inv_mass, self._rest,

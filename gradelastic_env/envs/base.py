@@ -18,6 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
+from ..sim.checks import ParameterError
 from ..sim.world import HalfPlane, Manipulator, Plasticity, SimulationDiverged, World
 from .scene import MeshChoice, choose_mesh, resolve_scene
 
@@ -33,7 +34,7 @@ COMMON_KEYWORDS = (
     "stiffness",
     "density",
     "damping",
-    "poisson",
+    "volume_blend",
     "table_friction",
     "control_dt",
     "manipulator_radius",
@@ -46,6 +47,23 @@ COMMON_KEYWORDS = (
     "render_width",
     "render_height",
 )
+
+
+# Scene keywords that reach a settings object under another name: its field -> keyword.
+MANIPULATOR_KEYWORDS = {"Manipulator.radius": "manipulator_radius",
+                        "Manipulator.max_speed": "manipulator_speed",
+                        "Manipulator.friction": "manipulator_friction"}
+PLASTICITY_KEYWORDS = {"Plasticity.yield_strain": "plastic_yield",
+                       "Plasticity.creep": "plastic_creep",
+                       "Plasticity.cap": "plastic_cap"}
+
+
+def _renamed(settings_class, keywords: dict[str, str], **fields):
+    """``settings_class(**fields)``; its own check's error names the scene keyword."""
+    try:
+        return settings_class(**fields)
+    except ParameterError as exc:
+        raise exc.renamed(keywords.get(exc.name, exc.name)) from None
 
 
 class TabletopEnv(gym.Env):
@@ -67,8 +85,16 @@ class TabletopEnv(gym.Env):
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
-        cfg = resolve_scene(self.scene_name, COMMON_KEYWORDS + self.task_keywords, kwargs)
+        cfg = resolve_scene(self.scene_name, COMMON_KEYWORDS + self.task_keywords, kwargs,
+                            caller=f"{type(self).__name__}.__init__()")
         self.config = cfg
+        manipulator = _renamed(Manipulator, MANIPULATOR_KEYWORDS, radius=cfg["manipulator_radius"],
+                               position=(0.0, 0.0), max_speed=cfg["manipulator_speed"],
+                               friction=cfg["manipulator_friction"])
+        plasticity = None
+        if self.plastic:
+            plasticity = _renamed(Plasticity, PLASTICITY_KEYWORDS, yield_strain=cfg["plastic_yield"],
+                                  creep=cfg["plastic_creep"], cap=cfg["plastic_cap"])
         half = cfg["arena_half_size"]
         if cfg["body_diameter"] + 4 * cfg["manipulator_radius"] >= 2 * half:
             raise ValueError(
@@ -103,27 +129,15 @@ class TabletopEnv(gym.Env):
             HalfPlane((0.0, 1.0), -half, WALL_FRICTION),
             HalfPlane((0.0, -1.0), -half, WALL_FRICTION),
         ]
-        plasticity = None
-        if self.plastic:
-            plasticity = Plasticity(
-                yield_strain=cfg["plastic_yield"],
-                creep=max(cfg["plastic_creep"], 1e-12),
-                cap=max(cfg["plastic_cap"], 1e-12),
-            )
         self.world = World(
             mesh,
             walls=walls,
             table_friction=cfg["table_friction"],
             damping=cfg["damping"],
-            beta=cfg["poisson"],
+            volume_blend=cfg["volume_blend"],
             plasticity=plasticity,
             control_dt=self._dt,
-            manipulator=Manipulator(
-                radius=self._radius,
-                position=(0.0, 0.0),
-                max_speed=self._speed,
-                friction=cfg["manipulator_friction"],
-            ),
+            manipulator=manipulator,
         )
         self.substeps, self.substep_dt = self.world.substeps_for(self._dt)
         # Surface vertices in loop order (outer loops counter-clockwise, holes clockwise).
@@ -230,7 +244,6 @@ class TabletopEnv(gym.Env):
             "substeps": self.substeps,
             "contact_force": self._contact_force.copy(),
             "diverged": self._diverged,
-            "mesh": self.mesh_choice.describe(),
         }
 
     # --- Gymnasium API ---------------------------------------------------------------

@@ -72,13 +72,16 @@ class PushEnv(TabletopEnv):
     ## Arguments
 
     ``gymnasium.make("GradElastic/Push-v0", **kwargs)``; defaults from
-    ``configs/scenes/push.yaml``:
+    ``gradelastic_env/envs/scenes/push.yaml`` (package data); an unknown keyword raises
+    ``TypeError`` (Python's wording), a bad value ``ValueError`` naming the keyword and
+    the allowed values:
 
     - ``shape`` (``"ball"``): a primitive (``ball``, ``box``, ``ring``, ``lshape``,
       ``star``) or a ``.png`` / ``.npy`` mask path; ``size`` voxels across;
     - ``body_diameter``: the body's size in world units;
-    - ``stiffness``, ``density``, ``damping``, ``poisson``: the material (stiffer
-      costs sub-steps, never stability);
+    - ``stiffness``, ``density``, ``damping``, ``volume_blend`` (``[0, 1)``, the
+      blend of each element's volume-keeping linear fit into its goals; not a
+      Poisson ratio): the material (stiffer costs sub-steps, never stability);
     - ``table_friction`` (deceleration ``mu g`` of the table), ``control_dt``;
     - ``manipulator_radius``, ``manipulator_speed``, ``manipulator_friction``;
     - ``grade``, ``max_level``: the gradational mesh; ``element_budget``: pick
@@ -87,12 +90,15 @@ class PushEnv(TabletopEnv):
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
 
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``
-    (force on the circle), ``diverged``, ``is_success``, ``distance``, ``mesh``
-    and the reward terms.
+    (force on the circle), ``diverged``, ``is_success``, ``distance`` and the
+    reward terms: numbers and arrays only. The mesh and how it was chosen are in
+    ``repr(env.unwrapped)`` and ``env.unwrapped.mesh_choice``.
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version (the keyword ``poisson`` was renamed ``volume_blend``, and
+      ``info["mesh"]``, a string, left ``info`` for ``repr``, in the package's
+      re-layout).
     """
 
     scene_name = "push"

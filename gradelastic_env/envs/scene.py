@@ -2,14 +2,15 @@
 module, read with :mod:`importlib.resources`, so any install has them), keyword overrides,
 validation, and the choice of mesh under an element budget.
 
-Every scene parameter is a keyword of ``gymnasium.make``; unknown keywords and bad
-values raise ``ValueError`` naming the keyword and what is allowed. YAML values are
+Every scene parameter is a keyword of ``gymnasium.make``; an unknown keyword raises
+``TypeError`` (Python's wording), a bad value ``ValueError`` naming the keyword and
+what is allowed. Each keyword is checked once, by its owner: this module checks the
+scene's own (``SCENE_CHECKS``), the mesh and the world's settings check the rest. YAML values are
 plain data (``yaml.safe_load``); nothing is evaluated.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -18,6 +19,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ..sim import checks
+from ..sim.checks import ParameterError
 from ..sim.mesh import Mesh, build_mesh
 from ..sim.voxels import SHAPES, VoxelError, load_voxels, make_shape
 
@@ -36,52 +39,16 @@ SCENE_PACKAGE = "gradelastic_env.envs.scenes"
 
 
 class SceneError(ValueError):
-    """A scene keyword is unknown or has a value outside what is allowed."""
-
-
-def _is_number(value) -> bool:
-    numeric = isinstance(value, (int, float, np.integer, np.floating))
-    return numeric and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _positive(name, value):
-    if not _is_number(value) or value <= 0:
-        raise SceneError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
-def _non_negative(name, value):
-    if not _is_number(value) or value < 0:
-        raise SceneError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def _fraction(name, value):
-    value = _non_negative(name, value)
-    if value >= 1:
-        raise SceneError(f"{name} must be in [0, 1), got {value!r}")
-    return value
-
-
-def _int_at_least(minimum, allow_none=False):
-    def check(name, value):
-        if allow_none and value is None:
-            return None
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-            extra = " or null" if allow_none else ""
-            raise SceneError(f"{name} must be an integer >= {minimum}{extra}, got {value!r}")
-        return int(value)
-
-    return check
+    """A scene file is missing or malformed, or a scene keyword's value is outside
+    what is allowed."""
 
 
 def _shape(name, value):
     allowed = f"one of {', '.join(sorted(SHAPES))} or a .png/.npy path"
-    if not isinstance(value, str) or not value:
-        raise SceneError(f"{name} must be {allowed}, got {value!r}")
-    if value in SHAPES or Path(value).suffix.lower() in (".png", ".npy"):
+    if isinstance(value, str) and value and (
+            value in SHAPES or Path(value).suffix.lower() in (".png", ".npy")):
         return value
-    raise SceneError(f"{name} must be {allowed}, got {value!r}")
+    raise ParameterError(name, allowed, value)
 
 
 def _names(name, value):
@@ -89,36 +56,33 @@ def _names(name, value):
     if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value or not all(
         isinstance(v, str) and v for v in value
     ):
-        raise SceneError(f"{name} must be a non-empty list of names, got {value!r}")
+        raise ParameterError(name, "a non-empty list of names", value)
     return tuple(value)
 
 
-# keyword -> validator; the YAML of a scene must give every one of them.
-VALIDATORS = {
+def _at_least(minimum, allow_none=False):
+    return lambda name, value: checks.integer(name, value, minimum, allow_none, none="null")
+
+
+def _iou(name, value):
+    return checks.in_range(name, value, 0.0, 1.0, low_open=True)
+
+
+# The keywords the scene layer owns: keyword -> check. Every other keyword of a
+# scene goes down to the simulator under the same name (or is renamed by the env,
+# e.g. manipulator_radius -> Manipulator.radius), which checks it once, there.
+SCENE_CHECKS = {
     "shape": _shape,
-    "size": _int_at_least(2),
-    "body_diameter": _positive,
-    "stiffness": _positive,
-    "density": _positive,
-    "damping": _non_negative,
-    "poisson": _fraction,
-    "table_friction": _non_negative,
-    "control_dt": _positive,
-    "manipulator_radius": _positive,
-    "manipulator_speed": _positive,
-    "manipulator_friction": _non_negative,
-    "grade": _int_at_least(0),
-    "max_level": _int_at_least(0, allow_none=True),
-    "element_budget": _int_at_least(1, allow_none=True),
-    "arena_half_size": _positive,
-    "goal_tolerance": _positive,
-    "plastic_yield": _non_negative,
-    "plastic_creep": _non_negative,
-    "plastic_cap": _non_negative,
-    "success_threshold": _positive,
+    "size": _at_least(2),
+    "body_diameter": checks.positive,
+    "manipulator_speed": checks.positive,  # the env scales velocities by it: > 0
+    "element_budget": _at_least(1, allow_none=True),
+    "arena_half_size": checks.positive,
+    "goal_tolerance": checks.positive,
+    "success_threshold": _iou,
     "targets": _names,
-    "render_width": _int_at_least(16),
-    "render_height": _int_at_least(16),
+    "render_width": _at_least(16),
+    "render_height": _at_least(16),
 }
 
 
@@ -143,24 +107,32 @@ def load_scene_defaults(scene: str) -> dict[str, Any]:
     return data
 
 
-def resolve_scene(scene: str, allowed: tuple[str, ...], overrides: dict[str, Any]) -> dict[str, Any]:
-    """Merge a scene's YAML defaults with keyword overrides and validate them all.
+def resolve_scene(scene: str, allowed: tuple[str, ...], overrides: dict[str, Any],
+                  caller: str = "__init__()") -> dict[str, Any]:
+    """Merge a scene's YAML defaults with keyword overrides; check the keywords the
+    scene layer owns (``SCENE_CHECKS``).
 
-    ``allowed`` names the keywords this scene accepts (a subset of ``VALIDATORS``).
+    ``allowed`` names the keywords this scene accepts. An unknown keyword raises
+    ``TypeError`` in Python's own words (``caller`` is the function the user
+    called, e.g. ``PushEnv.__init__()``), then the allowed keywords: frameworks
+    that probe an env with extra keywords fall back on exactly that. A scene file
+    that lacks a keyword or holds an unknown one raises :class:`SceneError`.
     """
+    unknown = [key for key in overrides if key not in allowed]
+    if unknown:
+        raise TypeError(f"{caller} got an unexpected keyword argument {unknown[0]!r}; "
+                        f"allowed: {', '.join(allowed)}")
     defaults = load_scene_defaults(scene)
-    for source, keys in (("scene file", defaults), ("keyword", overrides)):
-        unknown = sorted(set(keys) - set(allowed))
-        if unknown:
-            raise SceneError(
-                f"unknown {source} argument(s) {', '.join(map(repr, unknown))} for scene {scene!r}; "
-                f"allowed: {', '.join(allowed)}"
-            )
+    unknown = sorted(set(defaults) - set(allowed))
+    if unknown:
+        raise SceneError(f"scene file {scene}.yaml holds unknown keyword(s) "
+                         f"{', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}")
     missing = sorted(set(allowed) - set(defaults))
     if missing:
-        raise SceneError(f"scene file for {scene!r} lacks {', '.join(missing)}")
+        raise SceneError(f"scene file {scene}.yaml lacks {', '.join(missing)}")
     merged = {**defaults, **overrides}
-    return {key: VALIDATORS[key](key, merged[key]) for key in allowed}
+    return {key: SCENE_CHECKS[key](key, merged[key]) if key in SCENE_CHECKS else merged[key]
+            for key in allowed}
 
 
 @dataclass(frozen=True)

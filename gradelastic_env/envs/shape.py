@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
+from ..sim.checks import ParameterError
 from .base import TabletopEnv
-from .scene import SceneError
 
 __all__ = ["ShapeEnv", "TARGETS", "HARD_TARGETS", "target_outline", "outline_iou"]
 
-# The default target family (the ``targets`` keyword of configs/scenes/shape.yaml),
+# The default target family (the ``targets`` keyword of scenes/shape.yaml),
 # drawn uniformly at reset (see target_outline for the kinds). Every target has
 # the body's rest area, so plastic creep (which keeps the area) can reach it.
 # With the 40-element default mesh the undeformed disk starts at IoU ~0.78 /
@@ -174,7 +174,7 @@ class ShapeEnv(TabletopEnv):
     ## Arguments
 
     As for ``GradElastic/Push-v0`` (``shape``, ``size``, ``body_diameter``,
-    ``stiffness``, ``density``, ``damping``, ``poisson``, ``table_friction``,
+    ``stiffness``, ``density``, ``damping``, ``volume_blend``, ``table_friction``,
     ``control_dt``, ``manipulator_radius``, ``manipulator_speed``,
     ``manipulator_friction``, ``grade``, ``max_level``, ``element_budget``,
     ``arena_half_size``, ``render_width``, ``render_height``), plus
@@ -183,14 +183,19 @@ class ShapeEnv(TabletopEnv):
     shape), ``success_threshold`` (an IoU in ``(0, 1]``) and ``targets`` (a
     list of target kinds, see ``target_outline``: ``ellipse_R``, ``flat_F``,
     ``squeeze_F``, ``dent_D``, ``bar``); defaults from
-    ``configs/scenes/shape.yaml``.
+    ``gradelastic_env/envs/scenes/shape.yaml`` (package data). An unknown keyword
+    raises ``TypeError``, a bad value ``ValueError`` naming the keyword.
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``,
-    ``diverged``, ``is_success``, ``iou``, ``target`` and the reward terms.
+    ``diverged``, ``is_success``, ``iou``, ``target_index`` (the drawn target's index
+    in ``targets``; its name is ``env.unwrapped.target_kind``) and the reward terms:
+    numbers and arrays only, so vector envs and other frameworks can batch them.
 
     ## Version History
 
     - v0: initial version (default targets: one-sided presses; the first draft's
-      family also held ``ellipse_1.4`` and ``squeeze_0.7``).
+      family also held ``ellipse_1.4`` and ``squeeze_0.7``); in the package's
+      re-layout ``poisson`` became ``volume_blend`` and ``info["target"]`` (a
+      name) became ``info["target_index"]``.
     """
 
     scene_name = "shape"
@@ -202,14 +207,12 @@ class ShapeEnv(TabletopEnv):
 
     def __init__(self, render_mode: str | None = None, **kwargs):
         super().__init__(render_mode=render_mode, **kwargs)
-        threshold = self.config["success_threshold"]
-        if threshold > 1.0:
-            raise SceneError(f"success_threshold is an IoU: it must be in (0, 1], got {threshold!r}")
         for kind in self.config["targets"]:
             try:
                 target_outline(kind, 1.0, 0.0, n=8)
             except ValueError as exc:
-                raise SceneError(f"targets: {exc}") from None
+                raise ParameterError("targets", f"a list of target kinds ({exc})",
+                                     list(self.config["targets"])) from None
 
     def _goal_size(self) -> int:
         return 2 * OUTLINE_POINTS
@@ -220,7 +223,8 @@ class ShapeEnv(TabletopEnv):
     def _sample_task(self) -> None:
         rng = self.np_random
         targets = self.config["targets"]
-        self.target_kind = targets[int(rng.integers(len(targets)))]
+        self.target_index = int(rng.integers(len(targets)))
+        self.target_kind = targets[self.target_index]
         angle = float(rng.uniform(0.0, np.pi))
         self.set_target(target_outline(self.target_kind, self._rest_area(), angle))
         body = rng.uniform(-0.1, 0.1, size=2) * self._half
@@ -246,7 +250,7 @@ class ShapeEnv(TabletopEnv):
         return ((self._target_points + self.body_centre()) / self._half).ravel()
 
     def _reset_info(self) -> dict:
-        return {"iou": self._iou, "target": self.target_kind, "is_success": False}
+        return {"iou": self._iou, "target_index": self.target_index, "is_success": False}
 
     def _task_step(self):
         iou = self.iou()
@@ -260,7 +264,7 @@ class ShapeEnv(TabletopEnv):
             "reward_contact": contact,
             "reward_success": bonus,
             "iou": iou,
-            "target": self.target_kind,
+            "target_index": self.target_index,
         }
         return change + contact + bonus, success, terms
 

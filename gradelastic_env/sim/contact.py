@@ -93,6 +93,7 @@ __all__ = [
     "DEPTH_TOLERANCE",
     "circle_contact",
     "circle_contact_sides",
+    "element_sides",
     "manipulator_substep_bound",
     "sphere_contact",
     "surface_triangles",
@@ -158,6 +159,23 @@ def surface_triangles(surface_faces: np.ndarray) -> np.ndarray:
     tris[0::2] = faces[:, [0, 1, 2]]
     tris[1::2] = faces[:, [0, 2, 3]]
     return tris
+
+
+def element_sides(element_offsets: np.ndarray, element_vertices: np.ndarray,
+                  surface_edges: np.ndarray) -> np.ndarray:
+    """Every side ``(a, b)`` of every element, directed counter-clockwise round its
+    element (2D): first the surface edges (in the order of ``surface_edges``), then
+    every interior side twice, once per element."""
+    offsets = np.asarray(element_offsets, dtype=np.int64)
+    verts = np.asarray(element_vertices, dtype=np.int64)
+    nxt = np.arange(1, len(verts) + 1)
+    ends = offsets[1:] - 1
+    nxt[ends] = offsets[:-1]
+    sides = np.stack([verts, verts[nxt]], axis=1)
+    surface = np.asarray(surface_edges, dtype=np.int64).reshape(-1, 2)
+    on_surface = {(int(a), int(b)) for a, b in surface}
+    interior = np.array([(a, b) not in on_surface for a, b in sides.tolist()], dtype=bool)
+    return np.ascontiguousarray(np.concatenate([surface, sides[interior]]))
 
 
 @njit(cache=True)

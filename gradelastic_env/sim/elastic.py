@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import njit
 
 __all__ = [
     "rotation_2d",
@@ -54,12 +54,8 @@ __all__ = [
     "quat_to_matrix",
     "element_range_2d",
     "element_range_3d",
-    "element_pass",
-    "element_pass_parallel",
     "vertex_range_2d",
     "vertex_range_3d",
-    "vertex_pass",
-    "vertex_pass_parallel",
     "element_energy",
     "element_energy_range",
     "rest_determinants",
@@ -203,7 +199,7 @@ def angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz):
 # ``element_range_3d`` (scalar 2-/3-vectors, no per-element call that takes arrays:
 # such a call costs ~100-250 ns in argument marshalling and NRT reference counting,
 # more than the element's arithmetic, and ``inline="always"`` does not remove it).
-# Every pass — serial, ``prange``, and the fused sub-step loops of ``world.py`` —
+# Every pass — the serial and the ``prange`` fused sub-step loops of ``advance.py`` —
 # calls a range function once per chunk of elements, so the serial and parallel
 # paths run the very same code and agree bit for bit.
 # ----------------------------------------------------------------------------------
@@ -213,7 +209,15 @@ def angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz):
 def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, damping, beta, plastic, yield_strain,
                      creep_dt, cap, store_angle, fixed_rotation):
-    """Goals and forces of the 2D elements ``e0 <= e < e1`` (see :func:`element_pass`).
+    """Goals and forces of the 2D elements ``e0 <= e < e1``.
+
+    Writes ``entry_force (nnz, d)`` (elastic ``k_e (g_i - x_i)`` minus the damping of
+    non-rigid motion ``damping * mass_share_e * (v_i - v_cm - ω × p_i)``) and
+    ``elem_energy (E,)``; updates ``rot (E, r)`` (the warm start) and, when
+    ``plastic``, creeps ``q`` toward ``Rᵀ p`` by ``creep_dt * (1 - yield/strain)``
+    for elements whose strain exceeds ``yield_strain``, within ``cap``. ``beta`` in
+    ``[0, 1)`` blends the volume-keeping linear fit into the goals (0: off; the
+    world's ``volume_blend``).
 
     ``store_angle``: write the angle θ = atan2(...) into ``rot``. The force itself
     uses ``(cos θ, sin θ)`` straight from ``A`` (one sqrt instead of atan2, cos and
@@ -388,7 +392,7 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
 def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, damping, beta, plastic, yield_strain,
                      creep_dt, cap, max_iter, tol, fixed_rotation):
-    """Goals and forces of the 3D elements ``e0 <= e < e1`` (see :func:`element_pass`;
+    """Goals and forces of the 3D elements ``e0 <= e < e1`` (as :func:`element_range_2d`;
     ``fixed_rotation`` as in :func:`element_range_2d`)."""
     has_damp = damping > 0.0
     for e in range(e0, e1):
@@ -643,70 +647,6 @@ def sum_energy(elem_energy):
 
 
 @njit(cache=True)
-def element_pass(x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot, entry_force,
-                 elem_energy, damping, beta, plastic, yield_strain, creep_dt, cap,
-                 max_iter, tol):
-    """Per-element goals and forces, serial. Returns the total elastic energy.
-
-    Writes ``entry_force (nnz, d)`` (elastic ``k_e (g_i - x_i)`` minus the damping of
-    non-rigid motion ``damping * mass_share_e * (v_i - v_cm - ω × p_i)``) and
-    ``elem_energy (E,)``; updates ``rot (E, r)`` (the warm start) and, when
-    ``plastic``, creeps ``q`` toward ``Rᵀ p`` by ``creep_dt * (1 - yield/strain)``
-    for elements whose strain exceeds ``yield_strain``. ``beta`` in ``[0, 1]`` blends
-    the volume-preserving linear fit into the goals (0: off). ``max_iter``/``tol``:
-    3D rotation iterations per call and their stopping angle. ``x``'s second axis
-    picks 2D or 3D (:func:`element_range_2d` / :func:`element_range_3d`).
-    """
-    n = offsets.shape[0] - 1
-    if x.shape[1] == 2:
-        element_range_2d(0, n, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                         creep_dt, cap, True, False)
-    else:
-        element_range_3d(0, n, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                         creep_dt, cap, max_iter, tol, False)
-    return sum_energy(elem_energy)
-
-
-@njit(cache=True, parallel=True)
-def _element_pass_chunks(threads, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                         creep_dt, cap, max_iter, tol):
-    """The ``prange`` loop of :func:`element_pass_parallel`."""
-    n = offsets.shape[0] - 1
-    nc = n_chunks(n, threads)
-    two = x.shape[1] == 2
-    for c in prange(nc):
-        lo = n * c // nc
-        hi = n * (c + 1) // nc
-        if two:
-            element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
-                             rot, entry_force, elem_energy, damping, beta, plastic,
-                             yield_strain, creep_dt, cap, True, False)
-        else:
-            element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det,
-                             rot, entry_force, elem_energy, damping, beta, plastic,
-                             yield_strain, creep_dt, cap, max_iter, tol, False)
-    return sum_energy(elem_energy)
-
-
-def element_pass_parallel(x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                          entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                          creep_dt, cap, max_iter, tol):
-    """:func:`element_pass` with the elements split into one chunk per thread in
-    ``prange``.
-
-    Race-free: element ``e`` writes only its own entries of ``entry_force``/``q`` and
-    its row of ``rot``. The energy is summed serially afterwards, so the result is
-    bit-identical to the serial path.
-    """
-    return _element_pass_chunks(get_num_threads(), x, v, offsets, verts, q, q0, k, mass_share,
-                                rest_det, rot, entry_force, elem_energy, damping, beta,
-                                plastic, yield_strain, creep_dt, cap, max_iter, tol)
-
-
-@njit(cache=True)
 def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
                          elem_energy, fixed_rotation):
     """Elastic energy of the elements ``e0 <= e < e1`` into ``elem_energy`` (see
@@ -952,8 +892,12 @@ def rotation_gap(x, offsets, verts, q, rot, max_iter, tol):
 def vertex_range_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
                     has_gravity, dt, table_drag, table_friction, plane_normal, plane_offset,
                     plane_friction):
-    """Gather, integrate and collide the 2D vertices ``i0 <= i < i1`` (see
-    :func:`vertex_pass`)."""
+    """Gather, integrate and collide the 2D vertices ``i0 <= i < i1``.
+
+    ``f_i = Σ entry_force[vinc[j]]`` over the vertex's entries; ``v += dt (f/m + g)``,
+    then table drag/friction, ``x += dt v``, then the half-plane contacts (``P`` may
+    be 0: no loop). ``gravity (d,)`` is used only when ``has_gravity``; vertices with
+    ``inv_mass == 0`` are kinematic (no force, no gravity)."""
     gx = gravity[0] if has_gravity else 0.0
     gy = gravity[1] if has_gravity else 0.0
     table = table_friction > 0.0 or table_drag > 0.0
@@ -1016,8 +960,8 @@ def vertex_range_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gra
 def vertex_range_3d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
                     has_gravity, dt, table_drag, table_friction, plane_normal, plane_offset,
                     plane_friction):
-    """Gather, integrate and collide the 3D vertices ``i0 <= i < i1`` (see
-    :func:`vertex_pass`)."""
+    """Gather, integrate and collide the 3D vertices ``i0 <= i < i1`` (as
+    :func:`vertex_range_2d`)."""
     gx = gravity[0] if has_gravity else 0.0
     gy = gravity[1] if has_gravity else 0.0
     gz = gravity[2] if has_gravity else 0.0
@@ -1085,59 +1029,6 @@ def vertex_range_3d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gra
         v[i, 0] = vx
         v[i, 1] = vy
         v[i, 2] = vz
-
-
-@njit(cache=True)
-def vertex_pass(x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity, has_gravity, dt,
-                table_drag, table_friction, plane_normal, plane_offset, plane_friction):
-    """Gather forces per vertex and advance one symplectic-Euler step, serial.
-
-    ``f_i = Σ entry_force[vinc[j]]`` over the vertex's entries; ``v += dt (f/m + g)``,
-    then table drag/friction, ``x += dt v``, then the half-plane contacts (``P`` may
-    be 0: no loop). ``gravity (d,)`` is used only when ``has_gravity``; vertices with
-    ``inv_mass == 0`` are kinematic (no force, no gravity).
-    """
-    n = x.shape[0]
-    if x.shape[1] == 2:
-        vertex_range_2d(0, n, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
-                        has_gravity, dt, table_drag, table_friction, plane_normal,
-                        plane_offset, plane_friction)
-    else:
-        vertex_range_3d(0, n, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
-                        has_gravity, dt, table_drag, table_friction, plane_normal,
-                        plane_offset, plane_friction)
-
-
-@njit(cache=True, parallel=True)
-def _vertex_pass_chunks(threads, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
-                        has_gravity, dt, table_drag, table_friction, plane_normal,
-                        plane_offset, plane_friction):
-    """The ``prange`` loop of :func:`vertex_pass_parallel`."""
-    n = x.shape[0]
-    nc = n_chunks(n, threads)
-    two = x.shape[1] == 2
-    for c in prange(nc):
-        lo = n * c // nc
-        hi = n * (c + 1) // nc
-        if two:
-            vertex_range_2d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, entry_force,
-                            gravity, has_gravity, dt, table_drag, table_friction,
-                            plane_normal, plane_offset, plane_friction)
-        else:
-            vertex_range_3d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, entry_force,
-                            gravity, has_gravity, dt, table_drag, table_friction,
-                            plane_normal, plane_offset, plane_friction)
-
-
-def vertex_pass_parallel(x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
-                         has_gravity, dt, table_drag, table_friction, plane_normal,
-                         plane_offset, plane_friction):
-    """:func:`vertex_pass` with the vertices split into one chunk per thread in
-    ``prange`` (each vertex only reads the entry forces and writes its own row, so
-    it is race-free and identical)."""
-    _vertex_pass_chunks(get_num_threads(), x, v, inv_mass, vinc_offsets, vinc, entry_force,
-                        gravity, has_gravity, dt, table_drag, table_friction, plane_normal,
-                        plane_offset, plane_friction)
 
 
 @njit(cache=True)

@@ -7,7 +7,7 @@ body_diameter: 0.4       # world size of the voxel grid's longest side
 stiffness: 4.0           # material value E (energy per unit area per strain^2)
 density: 1.0             # mass per unit area
 damping: 2.0             # rate [1/s] of the damping of non-rigid motion
-poisson: 0.0             # volume-preserving blend of the linear fit, [0, 1)
+volume_blend: 0.0        # blend of the volume-keeping linear fit into the goals, [0, 1)
 table_friction: 1.0      # Coulomb deceleration of the table, mu * g [length/s^2]
 control_dt: 0.05         # seconds per env step
 manipulator_radius: 0.06

@@ -1,0 +1,248 @@
+"""The fused kernels that run one whole control step: the sub-step loop over the
+range kernels of :mod:`~gradelastic_env.sim.elastic`, :mod:`~gradelastic_env.sim.contact`
+and :mod:`~gradelastic_env.sim.self_contact` (DESIGN.md §3, §5).
+
+Sub-step order: element forces (elastic + damping; plastic creep), per-vertex
+gather and ``v += dt a; x += dt v`` with table friction and the half-planes, then
+the manipulator moves by ``velocity · dt`` and its contact is resolved, with the
+surface's self-contact (2D) in turn.
+
+Arguments come in named bundles (tuples of arrays and numbers, built once by the
+world; only ``material`` changes with the sub-step length)::
+
+    state        = (x, v, rot, q)                    positions, velocities (V, d),
+                                                     rotations (E, r), rest offsets (nnz, d)
+    body         = (offsets, verts, q0, k, mass_share, rest_det, vinc_offsets, vinc,
+                    inv_mass, mass)                  the mesh's constant arrays
+    material     = (damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol)
+    surroundings = (gravity, has_gravity, table_drag, table_friction,
+                    plane_normal, plane_offset, plane_friction)
+    manipulator  = (has_manip, center, mvel, radius, friction, sides, n_surface, near,
+                    force_step, force_sum)
+    self_contact = (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices,
+                    order, keys, reference, candidates, status, thickness, margin, exclude)
+    work         = (entry_force, elem_energy, rot_scratch)
+
+``status = (list valid, candidate count, overflows, tangled)``: the tangled flag
+(:mod:`~gradelastic_env.sim.tangled`) rides in it. The serial :func:`advance` and
+:func:`advance_parallel` share every step but the ``prange`` loops of the element
+and vertex passes.
+
+Divergence: every sub-step's elastic energy is checked (outside any fastmath code)
+against ``energy_limit``; the caller rolls back on failure.
+"""
+
+from __future__ import annotations
+
+from numba import njit, prange
+
+from . import contact as _contact_module
+from . import elastic as _elastic_module
+from . import self_contact as _self_contact_module
+from .contact import circle_contact_sides, sphere_contact
+from .elastic import (
+    element_energy_range,
+    element_range_2d,
+    element_range_3d,
+    n_chunks,
+    shared_rotation,
+    state_summary,
+    sum_energy,
+    vertex_range_2d,
+    vertex_range_3d,
+)
+from .numba_cache import tie_cache_to_callees
+from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
+from .tangled import SHARED_ROTATION_ITERATIONS
+
+__all__ = ["advance", "advance_parallel"]
+
+
+@njit(cache=True)
+def _mode(material, self_contact):
+    """``(tangled, beta, plastic)`` for this control step: a tangled body relaxes with
+    one shared rotation, without the linear-fit blend or plastic creep."""
+    tangled = self_contact[11][3] != 0
+    if tangled:
+        return True, 0.0, False
+    return False, material[1], material[2]
+
+
+@njit(cache=True)
+def _share_rotation(tangled, state, body, material):
+    if tangled:
+        x, _, rot, q = state
+        shared_rotation(x, body[0], body[1], q, body[3], rot, SHARED_ROTATION_ITERATIONS,
+                        material[7])
+
+
+@njit(cache=True)
+def _elements(lo, hi, last, tangled, beta, plastic, state, body, material, work):
+    """Element forces of elements ``lo <= e < hi`` (2D or 3D by ``x``)."""
+    x, v, rot, q = state
+    offsets, verts, q0, k, mass_share, rest_det = body[0], body[1], body[2], body[3], body[4], body[5]
+    damping, _, _, yield_strain, creep_dt, cap, max_iter, tol = material
+    entry_force, elem_energy, _ = work
+    if x.shape[1] == 2:
+        element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                         creep_dt, cap, last, tangled)
+    else:
+        element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
+                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
+                         creep_dt, cap, max_iter, tol, tangled)
+
+
+@njit(cache=True)
+def _vertices(lo, hi, dt, state, body, surroundings, work):
+    """Gather and symplectic-Euler update of vertices ``lo <= i < hi``."""
+    x, v, _, _ = state
+    vinc_offsets, vinc, inv_mass = body[6], body[7], body[8]
+    gravity, has_gravity, table_drag, table_friction, normal, offset, friction = surroundings
+    if x.shape[1] == 2:
+        vertex_range_2d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, work[0], gravity,
+                        has_gravity, dt, table_drag, table_friction, normal, offset, friction)
+    else:
+        vertex_range_3d(lo, hi, x, v, inv_mass, vinc_offsets, vinc, work[0], gravity,
+                        has_gravity, dt, table_drag, table_friction, normal, offset, friction)
+
+
+@njit(cache=True)
+def _end_energy(lo, hi, tangled, state, body, material, work):
+    """Elastic energy of elements ``lo <= e < hi`` after the step (``rot`` untouched)."""
+    x, _, rot, q = state
+    element_energy_range(lo, hi, x, body[0], body[1], q, body[3], rot, work[2], material[6],
+                         material[7], work[1], tangled)
+
+
+@njit(cache=True)
+def _manipulator_contact(dt, state, body, manipulator):
+    """Resolve the manipulator's contact where it is (serial: the Gauss–Seidel sweep
+    over the surface is sequential); accumulate its force. 2D: ``sides`` holds every
+    element side, the ``n_surface`` surface edges first."""
+    x, v, _, _ = state
+    _, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum = manipulator
+    if x.shape[1] == 2:
+        c = circle_contact_sides(x, v, body[8], sides, n_surface, near, center, mvel, radius,
+                                 friction, dt, force_step)
+    else:
+        c = sphere_contact(x, v, body[8], sides, center, mvel, radius, friction, dt, force_step)
+    for a in range(x.shape[1]):
+        force_sum[a] += force_step[a]
+    return c
+
+
+@njit(cache=True)
+def _contacts(dt, state, body, manipulator, self_contact, work):
+    """The sub-step's contacts: the manipulator moves by ``mvel · dt`` and its contact
+    is resolved; then, with self-contact on, the body's constraints against itself
+    (:func:`gradelastic_env.sim.self_contact.self_contact_sweep`) and the
+    manipulator's contact again, in turn, until a sweep of the constraints projects
+    nothing (at most ``CONSTRAINT_PASSES``), so that the step ends with the
+    manipulator resolved. Returns the largest number of edges (triangles) the
+    manipulator touched in one call."""
+    x, v, _, q = state
+    has_manip, center, mvel = manipulator[0], manipulator[1], manipulator[2]
+    contacts = 0
+    if has_manip:
+        for a in range(x.shape[1]):
+            center[a] += dt * mvel[a]
+        contacts = _manipulator_contact(dt, state, body, manipulator)
+    (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order, keys,
+     reference, candidates, status, thickness, margin, exclude) = self_contact
+    if on:
+        for _ in range(CONSTRAINT_PASSES):
+            projected = self_contact_sweep(x, v, body[8], body[0], body[1], q, work[1], gate,
+                                           pair_offsets, pair_entries, rest, edges,
+                                           surface_vertices, order, keys, reference,
+                                           candidates, status, thickness, margin, exclude)
+            if projected == 0:
+                break
+            if has_manip:
+                contacts = max(contacts, _manipulator_contact(dt, state, body, manipulator))
+    return contacts
+
+
+@njit(cache=True)
+def _summary(n_sub, energy, contacts, state, body, surroundings, work):
+    end_energy = sum_energy(work[1])
+    finite, kinetic, potential, vmax = state_summary(state[0], state[1], body[9],
+                                                     surroundings[0], surroundings[1])
+    return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax
+
+
+@njit(cache=True)
+def advance(n_sub, dt, energy_limit, state, body, material, surroundings, manipulator,
+            self_contact, work):
+    """Run ``n_sub`` sub-steps of length ``dt`` (serial); the bundles are the module's.
+
+    Returns ``(done, energy, contacts, end_energy, finite, kinetic, potential, vmax)``:
+    ``done < n_sub`` means the elastic energy at the start of sub-step ``done`` was
+    non-finite or above ``energy_limit`` (the caller rolls back). After a complete
+    step, ``end_energy`` is the elastic energy of the final state (as
+    :func:`~gradelastic_env.sim.elastic.element_energy` with ``max_iter``, ``tol``;
+    ``rot`` is not touched by it) and ``finite, kinetic, potential, vmax`` its
+    :func:`~gradelastic_env.sim.elastic.state_summary`. ``force_sum (d,)``
+    accumulates the per-sub-step force on the manipulator; ``center (d,)`` is moved.
+    """
+    n_el = body[0].shape[0] - 1
+    n_v = state[0].shape[0]
+    tangled, beta, plastic = _mode(material, self_contact)
+    energy = 0.0
+    contacts = 0
+    for s in range(n_sub):
+        _share_rotation(tangled, state, body, material)
+        _elements(0, n_el, s == n_sub - 1, tangled, beta, plastic, state, body, material, work)
+        energy = sum_energy(work[1])
+        if not energy <= energy_limit:  # NaN fails this comparison too
+            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
+        _vertices(0, n_v, dt, state, body, surroundings, work)
+        contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
+    _share_rotation(tangled, state, body, material)
+    _end_energy(0, n_el, tangled, state, body, material, work)
+    return _summary(n_sub, energy, contacts, state, body, surroundings, work)
+
+
+@njit(cache=True, parallel=True)
+def advance_parallel(n_sub, dt, energy_limit, state, body, material, surroundings,
+                     manipulator, self_contact, work, threads):
+    """:func:`advance` with the element and vertex passes split into one chunk per
+    thread (``threads``, from ``numba.get_num_threads()``) in ``prange``.
+
+    The ``prange`` loops are written here rather than in a parallel helper: a cached
+    function that calls another module's ``parallel=True`` function segfaults when
+    loaded from the cache (numba issue #8578); the chunks call the same serial
+    pieces as :func:`advance`. Race-free as in the elastic module: elements write
+    only their own entries, vertices only their own rows; the energy is summed
+    serially, so results equal the serial path's bit for bit.
+    """
+    n_el = body[0].shape[0] - 1
+    n_v = state[0].shape[0]
+    nc_el = n_chunks(n_el, threads)
+    nc_v = n_chunks(n_v, threads)
+    tangled, beta, plastic = _mode(material, self_contact)
+    energy = 0.0
+    contacts = 0
+    for s in range(n_sub):
+        last = s == n_sub - 1
+        _share_rotation(tangled, state, body, material)
+        for c in prange(nc_el):
+            _elements(n_el * c // nc_el, n_el * (c + 1) // nc_el, last, tangled, beta, plastic,
+                      state, body, material, work)
+        energy = sum_energy(work[1])
+        if not energy <= energy_limit:
+            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
+        for c in prange(nc_v):
+            _vertices(n_v * c // nc_v, n_v * (c + 1) // nc_v, dt, state, body, surroundings, work)
+        contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
+    _share_rotation(tangled, state, body, material)
+    for c in prange(nc_el):
+        _end_energy(n_el * c // nc_el, n_el * (c + 1) // nc_el, tangled, state, body, material, work)
+    return _summary(n_sub, energy, contacts, state, body, surroundings, work)
+
+
+# Every kernel here calls the other modules' kernels (directly or through the
+# pieces above), so every one is keyed on their sources too.
+for _kernel in (_mode, _share_rotation, _elements, _vertices, _end_energy, _manipulator_contact,
+                _contacts, _summary, advance, advance_parallel):
+    tie_cache_to_callees(_kernel, _elastic_module, _contact_module, _self_contact_module)
