@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 
+from .extras import MissingExtra
 from .sim.voxels import SHAPES
 
 
@@ -122,7 +123,10 @@ def _run_play(args: argparse.Namespace) -> int:
 
     if args.env_id not in ENV_IDS:
         raise ValueError(f"unknown env id {args.env_id!r}; allowed: {', '.join(ENV_IDS)}")
-    env = gym.make(args.env_id, render_mode="human", **parse_assignments(args.set))
+    try:
+        env = gym.make(args.env_id, render_mode="human", **parse_assignments(args.set))
+    except TypeError as exc:  # an unknown scene keyword
+        raise ValueError(f"--set: {exc}") from None
     base = env.unwrapped
     env.reset(seed=args.seed)
     viewer = base._viewer
@@ -187,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             return _run_play(args)
         if args.command == "bench":
             return _run_bench(args)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, MissingExtra) as exc:
         print(f"gradelastic {args.command}: error: {exc}", file=sys.stderr)
         return 2
     parser.error(f"unknown command {args.command!r}")

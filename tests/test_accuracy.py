@@ -19,9 +19,10 @@ from gradelastic_env.bench.baselines import (
     spring_forces,
     voxel_cells,
 )
+from gradelastic_env.sim.base import WorldBase
 from gradelastic_env.sim.mesh import build_mesh
 from gradelastic_env.sim.voxels import make_shape
-from gradelastic_env.sim.world import World
+from gradelastic_env.sim.world import HalfPlane, World
 
 
 def box(dim, size, stiffness=2.0, **kw):
@@ -123,6 +124,35 @@ def test_baselines_stay_put_and_move_rigidly():
             r = w.step(1 / 30)
         assert r.energy == pytest.approx(0.0, abs=1e-12)
         assert np.allclose(w.positions, np.asarray(mesh.rest_positions) + v * 5 / 30)
+
+
+@pytest.mark.parametrize("cls", [MassSpringWorld, LinearFEMWorld])
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        (dict(walls=[HalfPlane((0.0, 0.0, 1.0), 0.0)]), r"walls\[0\].normal must be"),
+        (dict(walls=[(0.0, 1.0)]), r"walls\[0\] must be a HalfPlane"),
+        (dict(damping=-1.0), "damping must be a finite number >= 0"),
+        (dict(gravity=(0.0, float("nan"))), "gravity must be a finite vector of length 2"),
+        (dict(floor=0.0, floor_friction=float("nan")), "floor_friction must be"),
+        (dict(control_dt=0.0), "control_dt must be a positive finite number"),
+    ],
+)
+def test_baselines_check_their_settings_as_the_world_does(cls, kwargs, message):
+    """The baselines share the world's surroundings (a zero or mis-sized wall normal
+    used to become NaN in them without an error)."""
+    with pytest.raises(ValueError, match=message):
+        cls(box(2, 4), **kwargs)
+    with pytest.raises(ValueError, match=message):
+        World(box(2, 4), **kwargs)
+
+
+def test_baselines_share_the_worlds_accessors():
+    for name in ("positions", "velocities", "manipulator_position", "manipulator_velocity",
+                 "kinetic_energy", "potential_energy", "substeps_for", "energy_limit",
+                 "set_positions"):
+        assert getattr(MassSpringWorld, name) is getattr(WorldBase, name), name
+        assert getattr(World, name) is getattr(WorldBase, name) or name == "set_positions", name
 
 
 # --- the physics claims ----------------------------------------------------------------

@@ -57,6 +57,8 @@ def test_disconnected_pieces_are_reported(tmp_path, capsys):
         (["mesh", "--shape", "ball", "--grade", "-1"], "integer >= 0"),
         (["mesh", "--shape", "ball", "--dim", "3", "--png", "x.png"], "2D meshes only"),
         (["mesh"], "required"),
+        (["play", "--set", "frameskip=4", "--steps", "1"], "--set: PushEnv.__init__() got an unexpected"),
+        (["play", "--set", "damping=-1", "--steps", "1"], "damping must be a finite number >= 0"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(argv, match):
