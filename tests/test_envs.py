@@ -208,7 +208,7 @@ def test_element_budget_picks_the_most_accurate_mesh_that_fits():
         ({"shape": "blob"}, "shape must be one of ball, box, lshape, ring, star"),
         ({"grade": -1}, "grade must be an integer >= 0"),
         ({"max_level": 1.5}, "max_level must be an integer >= 0 or None"),
-        ({"volume_blend": 1.0}, r"volume_blend must be a number in \[0, 1\)"),
+        ({"volume_stiffness": -1.0}, r"volume_stiffness must be a finite number >= 0"),
         ({"manipulator_radius": 0.9}, "manipulator_radius"),
         ({"manipulator_radius": 0.0}, "manipulator_radius must be a positive finite number"),
         ({"manipulator_friction": -0.1}, "manipulator_friction must be a finite number >= 0"),

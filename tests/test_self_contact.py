@@ -236,3 +236,136 @@ def test_a_candidate_list_that_overflows_is_redone_with_room():
         assert len(w._sc_cand) >= w._sc_status[1] > 4
         results.append(np.array(w.positions))
     np.testing.assert_array_equal(results[0], results[1])
+
+
+# ----------------------------------------------------------------------------------
+# momentum and angular momentum (the projections move positions: the spin that goes
+# with each must give back the angular momentum Σ m Δx × v the move took)
+# ----------------------------------------------------------------------------------
+
+
+def momentum_scales(mesh, x, v):
+    """Σ m|v| and Σ m |x - c| |v| about the centre of mass: what the round-off of P and
+    L is relative to (a pure spin has P = 0)."""
+    m = np.asarray(mesh.vertex_mass)
+    c = (m[:, None] * x).sum(axis=0) / m.sum()
+    speed = np.linalg.norm(v, axis=1)
+    return np.sum(m * speed), np.sum(m * np.linalg.norm(x - c, axis=1) * speed)
+
+
+def test_element_floors_keep_angular_momentum():
+    mesh = ball()
+    q, gate, pair_offsets, pair_entries = constraint_arrays(mesh)
+    rng = np.random.default_rng(3)
+    x = np.array(mesh.rest_positions)
+    x += 0.05 * rng.normal(size=x.shape)
+    v = rng.normal(size=x.shape)
+    # one vertex of the biggest element through its centre (opposite-side and fan
+    # triangles), and a small element squashed flat (fan triangles)
+    for e in (int(np.argmax(np.diff(mesh.element_offsets))),
+              int(np.argmin(np.diff(mesh.element_offsets)))):
+        ring = mesh.element_vertices[mesh.element_offsets[e]:mesh.element_offsets[e + 1]]
+        c = x[ring].mean(axis=0)
+        x[ring[0]] = c - 0.5 * (x[ring[0]] - c)
+    args = (mesh.element_offsets, mesh.element_vertices, q)
+    inv = 1.0 / np.asarray(mesh.vertex_mass)
+    hot = np.full(mesh.n_elements, np.inf)
+    sp, sl = momentum_scales(mesh, x, v)
+    p0, L0 = momenta(mesh, x, v)
+    projected = 0
+    for _ in range(20):
+        n = sc.keep_elements_unfolded(x, v, inv, *args, hot, gate, pair_offsets, pair_entries)
+        projected += n
+        if n == 0:
+            break
+    assert n == 0 and projected >= 2
+    assert sc.body_is_sound(x, *args, pair_offsets, pair_entries)
+    p1, L1 = momenta(mesh, x, v)
+    np.testing.assert_allclose(p1, p0, rtol=0, atol=1e-15 * sp)
+    assert abs(L1 - L0) < 1e-15 * sl  # round-off ~1e-16 (1e-4 without the spin)
+
+
+def test_surface_contact_keeps_angular_momentum():
+    mesh = two_blocks()
+    left = np.asarray(mesh.vertex_body) == np.asarray(mesh.vertex_body)[0]
+    rng = np.random.default_rng(4)
+    x = np.array(mesh.rest_positions)
+    x[left, 0] += 1.85  # the blocks' facing sides 0.15 voxels apart: in contact
+    x[left, 1] += 0.4  # ...and offset, so edges and vertices meet at all t
+    v = rng.normal(size=x.shape)
+    n_s = len(mesh.surface_vertices)
+    order = np.repeat(np.arange(n_s, dtype=np.int64)[:, None], 2, axis=1)
+    keys, reference = np.zeros((n_s, 2)), np.zeros((n_s, 2))
+    candidates = np.zeros((4 * n_s + 16, 2), dtype=np.int64)
+    edges = np.asarray(mesh.surface_edges, dtype=np.int64)
+    count, complete = sc.list_candidates(x, np.asarray(mesh.rest_positions), edges,
+                                         np.asarray(mesh.surface_vertices, dtype=np.int64),
+                                         order, keys, reference, 1.0, 0.5, candidates)
+    assert complete
+    inv = 1.0 / np.asarray(mesh.vertex_mass)
+    sp, sl = momentum_scales(mesh, x, v)
+    p0, L0 = momenta(mesh, x, v)
+    contacts = sc.resolve_self_contact(x, v, inv, edges, candidates, count, 0.3)
+    assert contacts >= 4
+    p1, L1 = momenta(mesh, x, v)
+    np.testing.assert_allclose(p1, p0, rtol=0, atol=1e-15 * sp)
+    assert abs(L1 - L0) < 1e-15 * sl  # round-off ~1e-16 (1e-3 without the spin)
+
+
+def spinning_squashed_ball(squash, stiffness):
+    """A 16-voxel ball squashed to ``squash`` of its height, spinning at 0.5 rad/s and
+    drifting."""
+    mesh = build_mesh(make_shape("ball", 2, 16), stiffness=stiffness)
+    X = np.asarray(mesh.rest_positions)
+    c = X.mean(axis=0)
+    x = c + (X - c) * np.array([1.0, squash])
+    v = 0.5 * np.stack([c[1] - x[:, 1], x[:, 0] - c[0]], axis=1) + np.array([0.3, -0.2])
+    return mesh, x, v
+
+
+def colliding_blocks():
+    """The two blocks, the left one spinning into the right one off-centre: they meet
+    corner first and slide along each other."""
+    vox = np.zeros((12, 8), dtype=bool)
+    vox[1:5, 1:5] = True
+    vox[7:11, 3:7] = True
+    mesh = build_mesh(vox, stiffness=50.0)
+    x = np.array(mesh.rest_positions)
+    left = np.asarray(mesh.vertex_body) == np.asarray(mesh.vertex_body)[0]
+    c = x[left].mean(axis=0)
+    v = np.zeros_like(x)
+    v[left] = (8.0, 1.0)
+    v[left] += 2.0 * np.stack([c[1] - x[left, 1], x[left, 0] - c[0]], axis=1)
+    return mesh, x, v
+
+
+@pytest.mark.parametrize("case", [
+    # the issue's spinning ball squashed by 25% (stiff enough that its rebound
+    # overshoots into the floors), flattened to 15% (fan, opposite-side and surface
+    # contact all act from the first step), soft and flattened, and a collision
+    ("squashed", 0.75, 1000.0), ("flattened", 0.15, 1000.0), ("soft", 0.15, 1.0),
+    ("collision", None, None),
+], ids=lambda case: case[0])
+def test_a_free_body_keeps_momentum_and_angular_momentum_with_self_contact(case):
+    name, squash, stiffness = case
+    mesh, x, v = colliding_blocks() if squash is None else spinning_squashed_ball(squash,
+                                                                                 stiffness)
+    m = np.asarray(mesh.vertex_mass)
+    about = (m[:, None] * x).sum(axis=0) / m.sum()  # L about a fixed point: the start's centre
+    sp, _ = momentum_scales(mesh, x, v)
+    runs = {}
+    for on in (True, False):
+        w = World(mesh, self_contact=on)  # default settings: no damping, no surroundings
+        assert w.self_contact is on
+        w.set_positions(x, v)
+        assert not w.tangled  # a tangled start would switch the self-contact off
+        p0, L0 = momenta(mesh, w.positions - about, w.velocities)
+        for _ in range(100):
+            w.step()
+        p1, L1 = momenta(mesh, w.positions - about, w.velocities)
+        # round-off: ~1e-13 and ~1e-14 (without the spin, L changed by 1e-6 to 3e-2)
+        np.testing.assert_allclose(p1, p0, rtol=0, atol=1e-11 * sp)
+        assert abs(L1 - L0) < 1e-12 * abs(L0), (on, (L1 - L0) / L0)
+        runs[on] = np.array(w.positions)
+    # the self-contact did act (else the test would say nothing)
+    assert np.abs(runs[True] - runs[False]).max() > 1e-3 * mesh.voxel_size

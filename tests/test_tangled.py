@@ -9,6 +9,7 @@ import pytest
 from gradelastic_env.bench import stability as S
 from gradelastic_env.bench.stability import _start, shape_deviation
 from gradelastic_env.sim import elastic as el
+from gradelastic_env.sim import tangled as tg
 from gradelastic_env.sim.mesh import build_mesh
 from gradelastic_env.sim.tangled import TANGLED_ANGLE, TANGLED_SETTLED
 from gradelastic_env.sim.voxels import make_shape
@@ -40,6 +41,36 @@ def stored_matrix(rot_row):
     return np.array(el.quat_to_matrix(*rot_row)).reshape(3, 3)
 
 
+def one_body(mesh):
+    """The per-body arrays of a mesh of one body."""
+    return np.zeros(mesh.n_elements, dtype=np.int64), np.array([0]), np.array([0])
+
+
+def share(x, mesh, rot, max_iter=200, tol=1e-13):
+    offsets, verts, q = kernel_arrays(mesh)
+    body, tangled, first = one_body(mesh)
+    tg.shared_rotations(x, offsets, verts, q, np.asarray(mesh.element_stiffness, dtype=np.float64),
+                        rot, body, np.array([1]), first, max_iter, tol, 4, np.zeros((1, 9)))
+
+
+def gap(x, mesh, rot, max_iter=50, tol=1e-13):
+    offsets, verts, q = kernel_arrays(mesh)
+    out = np.zeros(1)
+    tg.body_rotation_gaps(x, offsets, verts, q, rot, one_body(mesh)[0], max_iter, tol, out)
+    return out[0]
+
+
+def volume_ratio(x, mesh):
+    offsets, verts, q = kernel_arrays(mesh)
+    out = np.zeros(1)
+    tg.body_volume_ratios(x, offsets, verts, q, one_body(mesh)[0], out)
+    return out[0]
+
+
+def min_volume_ratio(world):
+    return volume_ratio(np.array(world.positions), world.mesh)
+
+
 def deviation(world):
     X = np.asarray(world.mesh.rest_positions)
     return shape_deviation(world.positions, X, float(np.max(np.ptp(X, axis=0))))
@@ -49,20 +80,19 @@ def deviation(world):
 def test_shared_rotation_volume_ratio_and_gap_of_a_turned_body(dim):
     mesh = ball(dim, 8)
     offsets, verts, q = kernel_arrays(mesh)
-    k = np.asarray(mesh.element_stiffness, dtype=np.float64)
     R = rotation_matrix(dim, 2.5)  # far from the identity warm start
     x = np.asarray(mesh.rest_positions) @ R.T + 0.3
     rot = np.zeros((mesh.n_elements, 1 if dim == 2 else 4))
     if dim == 3:
         rot[:, 0] = 1.0
-    el.shared_rotation(x, offsets, verts, q, k, rot, 200, 1e-13)
+    share(x, mesh, rot)
     assert np.all(rot == rot[0])
     np.testing.assert_allclose(stored_matrix(rot[0]), R, atol=1e-9)
-    assert el.rotation_gap(x, offsets, verts, q, rot, 50, 1e-13) < 1e-6
-    assert el.min_volume_ratio(x, offsets, verts, q) == pytest.approx(1.0)
+    assert gap(x, mesh, rot) < 1e-6
+    assert volume_ratio(x, mesh) == pytest.approx(1.0)
     mirrored = x.copy()
     mirrored[:, 0] = -mirrored[:, 0]
-    assert el.min_volume_ratio(mirrored, offsets, verts, q) == pytest.approx(-1.0)
+    assert volume_ratio(mirrored, mesh) == pytest.approx(-1.0)
     # one element turned by 90° against the rest: the gap is its angle
     x2 = np.asarray(mesh.rest_positions).copy()
     e = mesh.n_elements // 2
@@ -72,14 +102,14 @@ def test_shared_rotation_volume_ratio_and_gap_of_a_turned_body(dim):
     rot[:] = 0.0
     if dim == 3:
         rot[:, 0] = 1.0
-    assert el.rotation_gap(x2, offsets, verts, q, rot, 200, 1e-13) == pytest.approx(
-        np.pi / 2, abs=0.05)
+    assert gap(x2, mesh, rot, 200) == pytest.approx(np.pi / 2, abs=0.05)
 
 
-# The sweep's seed for the coarse 3D ball, and a 2D seed: with each element fitting
-# its own rotation both settle far from the rest shape (3D: twisted by ~150° from one
-# side to the other, every element's rotation optimal and none inverted).
-@pytest.mark.parametrize("dim,size,seed", [(3, 8, 0), (2, 16, 7)])
+# Seeds whose scrambled start, each element fitting its own rotation, settles far
+# from the rest shape (3D: twisted from one side to the other, every element's
+# rotation optimal and none inverted): with converged 3D rotations 2 of 24 coarse 3D
+# balls (seeds 14, 16) and 2 of 40 2D disks (7, 30) do.
+@pytest.mark.parametrize("dim,size,seed", [(3, 8, 14), (2, 16, 7)])
 def test_scrambled_start_recovers_where_own_rotations_stay_trapped(dim, size, seed):
     mesh = ball(dim, size)
     X = np.asarray(mesh.rest_positions)
@@ -153,10 +183,10 @@ def test_tangled_energy_is_the_shared_rotations_and_not_below_the_own():
     assert w.elastic_energy() == pytest.approx(shared, rel=1e-9)
 
 
-def test_no_plastic_creep_or_volume_blend_while_tangled():
+def test_no_plastic_creep_while_tangled():
     mesh = ball(2, 12)
     X = np.asarray(mesh.rest_positions)
-    w = World(mesh, damping=8.0, volume_blend=0.5, plasticity=Plasticity(yield_strain=0.01))
+    w = World(mesh, damping=8.0, volume_stiffness=0.5, plasticity=Plasticity(yield_strain=0.01))
     w.set_positions(_start("scrambled", X, 1))
     q0 = np.array(w.rest_offsets)
     while w.tangled:
@@ -193,13 +223,11 @@ def test_a_tangled_start_held_deformed_untangles_once_at_rest():
     w = World(mesh, damping=8.0, gravity=(0.0, -9.81), floor=float(X[:, 1].min()))
     w.set_positions(_start("mirrored", X))
     while w.tangled and w.time < 20.0:
-        w.step()
-        kinetic, elastic = w.kinetic_energy(), w.elastic_energy()
+        r = w.step()  # its energies are those the untangling was decided on
+        kinetic, elastic = r.kinetic_energy, r.energy
     assert not w.tangled
     assert kinetic <= TANGLED_SETTLED * elastic
-    offsets, verts, q = kernel_arrays(mesh)
-    assert el.rotation_gap(np.array(w.positions), offsets, verts, q, np.array(w.rotations),
-                           50, 1e-12) > TANGLED_ANGLE
+    assert gap(np.array(w.positions), mesh, np.array(w.rotations), 50, 1e-12) > TANGLED_ANGLE
     for _ in range(30):
         w.step()
     assert not w.tangled and np.all(np.isfinite(w.positions))
@@ -261,3 +289,42 @@ def test_tangled_relaxation_is_the_same_on_the_parallel_path(dim, size):
         runs.append((np.array(w.positions), tangled))
     assert runs[0][1][0] and runs[0][1] == runs[1][1]
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
+
+
+def _two_squares():
+    grid = np.zeros((12, 5), dtype=bool)
+    grid[0:4, 0:4] = True
+    grid[8:12, 0:4] = True
+    return build_mesh(grid, voxel_size=1.0, stiffness=4.0)
+
+
+def _spin(w, verts):
+    x, v = np.asarray(w.positions)[verts], np.asarray(w.velocities)[verts]
+    m = np.asarray(w.mesh.vertex_mass)[verts]
+    r = x - (m @ x) / m.sum()
+    return float(np.sum(m * (r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0])))
+
+
+def test_a_tangled_body_relaxes_alone_and_leaves_the_others_untouched():
+    # two separate squares: A squashed to 5% (tangled), B turned 90 degrees at rest.
+    # One rotation shared over the whole mesh used to spin B up (L_B -10.6 after 11
+    # steps, -26 after 111) and leave it spinning
+    mesh = _two_squares()
+    body = np.asarray(mesh.vertex_body)
+    A, B = np.flatnonzero(body == 0), np.flatnonzero(body == 1)
+    X = np.asarray(mesh.rest_positions)
+    x = X.copy()
+    ca, cb = X[A].mean(axis=0), X[B].mean(axis=0)
+    x[A, 1] = ca[1] + 0.05 * (X[A, 1] - ca[1])
+    x[B] = cb + (X[B] - cb) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+    w = World(mesh)
+    w.set_positions(x)
+    assert w.tangled and w.tangled_bodies.tolist() == [True, False]
+    scale = float(np.sum(mesh.vertex_mass)) * 4.0 * 1.0  # mass x size x speed scale
+    for _ in range(111):
+        w.step()
+        assert abs(_spin(w, B)) < 1e-12 * scale
+        np.testing.assert_allclose(w.positions[B], x[B], atol=1e-12)  # B stays put
+    assert abs(_spin(w, A)) < 1e-12 * scale
+    assert not w.tangled  # A has relaxed out of it and is on its own again
+    assert min_volume_ratio(w) > 0.1

@@ -1,7 +1,9 @@
-"""Fixed-seed trajectories of Push-v0, Shape-v0 and a 3D world, recorded before the
-package was re-laid out (issue 11) and asserted bit-identical since: a refactor that
-changes a single bit of an observation, a reward, an info number or a vertex
-position fails here.
+"""Fixed-seed trajectories of Push-v0, Shape-v0 and a 3D world, asserted bit-identical
+to a recording: a refactor that changes a single bit of an observation, a reward, an
+info number or a vertex position fails here. Recorded before the package was re-laid
+out (issue 11), which kept them bit for bit; re-recorded once after the physics
+changes of issue 12 (self-contact that keeps angular momentum, converged 3D
+rotations, sub-steps that follow the body's speed).
 
 Re-record (only for an intended change of behaviour, saying so in the commit)::
 
@@ -100,13 +102,8 @@ def _stored(prefix: str) -> dict[str, np.ndarray]:
         return {k[len(prefix) + 1 :]: stored[k] for k in stored.files if k.startswith(prefix + "/")}
 
 
-# Info entries added since the recording: Shape's target name became a number
-# (info holds numbers only), which the recording, skipping strings, did not hold.
-ADDED_SINCE_RECORDING = {"info/target_index"}
-
-
 def _assert_identical(expected: dict, got: dict) -> None:
-    assert set(got) - ADDED_SINCE_RECORDING == set(expected)
+    assert set(got) == set(expected)
     for key, value in expected.items():
         assert got[key].shape == value.shape, key
         assert np.array_equal(got[key], value), f"{key} differs from the recorded trajectory"

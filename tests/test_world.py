@@ -75,7 +75,7 @@ def rigid_residual(world):
     "kwargs,name",
     [
         (dict(damping=-1.0), "damping"),
-        (dict(volume_blend=1.0), "volume_blend"),
+        (dict(volume_stiffness=-1.0), "volume_stiffness"),
         (dict(safety_factor=2.0), "safety_factor"),
         (dict(control_dt=0.0), "control_dt"),
         (dict(gravity=(0.0, 0.0, 1.0)), "gravity"),
@@ -145,7 +145,8 @@ def test_substeps_follow_the_stability_bound():
         # bounded: symplectic Euler's measured energy oscillates by O(dt·ω) = O(1) at
         # the stiffest mode, but does not grow
         assert max(energies) < 1.5 * e0
-        results[name] = r.substeps
+        assert r.substeps >= w.substeps_for()[0]  # more when the body is fast
+        results[name] = w.substeps_for()[0]
     ratio = results["stiff"] / results["soft"]
     assert 90 <= ratio <= 110, results
 
@@ -166,9 +167,10 @@ def test_damping_and_manipulator_tighten_the_substep():
 @pytest.mark.parametrize("dim", [2, 3])
 def test_momentum_conserved_and_energy_bounded_without_damping(dim):
     rng = np.random.default_rng(1)
-    # the elastic model alone: the self-contact projections move positions without
-    # an impulse (as the manipulator's do), which keeps the momentum but not L
-    w = World(ball(dim), control_dt=0.02, rotation_iterations=8, self_contact=False)
+    # the elastic model alone (with the self-contact, which keeps P and L too, in
+    # tests/test_self_contact.py: its projections are inelastic, the energy falls)
+    # default settings: the 3D rotations are iterated to ROTATION_TOL
+    w = World(ball(dim), control_dt=0.02, self_contact=False)
     x = w.positions + 0.15 * rng.normal(size=w.positions.shape)
     v = rng.normal(size=x.shape)
     v -= v.mean(axis=0)
@@ -176,19 +178,46 @@ def test_momentum_conserved_and_energy_bounded_without_damping(dim):
     w.set_positions(x, v)
     p0, L0, e0 = momentum(w), angular_momentum(w), total_energy(w)
     energies = []
-    for _ in range(10):
-        w.step()
+    for _ in range(100):
+        r = w.step()
+        assert r.rotation_cap_hits == 0 == w.rotation_cap_hits
         energies.append(total_energy(w))
-    np.testing.assert_allclose(momentum(w), p0, atol=1e-10 * np.abs(p0).max())
+    # reached over these 100 steps: 4e-14 relative
+    np.testing.assert_allclose(momentum(w), p0, atol=1e-12 * np.abs(p0).max())
     # symplectic Euler with zero torque per element keeps L exactly in 2D (closed-form
-    # angle); in 3D the warm-started iteration leaves a tiny residual torque
-    tol = 1e-9 if dim == 2 else 1e-3
+    # angle); in 3D the rotations converged to ROTATION_TOL leave a residual torque
+    # that drifts L by 2e-8 relative here (4 fixed iterations, the old default: 3e-2)
+    tol = 1e-9 if dim == 2 else 1e-7
     np.testing.assert_allclose(angular_momentum(w), L0, atol=tol * np.abs(L0).max())
     # symplectic Euler's measured energy oscillates by O(dt·ω) at the stiffest modes
     # (excited by the random start) but neither grows nor decays
     assert max(energies) < 1.5 * e0
     assert min(energies) > 0.5 * e0
     assert np.mean(energies[-5:]) == pytest.approx(np.mean(energies[:5]), rel=0.2)
+
+
+def test_rotation_cap_hits_are_counted_and_reported():
+    rng = np.random.default_rng(3)
+    mesh = ball(3)
+    x = np.asarray(mesh.rest_positions) + 0.15 * rng.normal(size=(mesh.n_vertices, 3))
+    v = rng.normal(size=x.shape)
+    hits, substeps = {}, {}
+    for cap in (1, 3, World(mesh).rotation_iterations):
+        w = World(mesh, rotation_iterations=cap, self_contact=False)
+        assert w.rotation_cap_hits == 0
+        w.set_positions(x, v)
+        r = w.step()
+        assert r.rotation_cap_hits == w.rotation_cap_hits
+        hits[cap], substeps[cap] = r.rotation_cap_hits, r.substeps
+    # one iteration converges nothing: every element in every sub-step hits the cap
+    assert hits[1] == substeps[1] * mesh.n_elements
+    # Newton steps from the warm start: three converge all but a few of this start
+    # (and four all of them)
+    assert 0 < hits[3] < 0.1 * hits[1]
+    assert hits[w.rotation_iterations] == 0  # the default cap is not hit
+    w2 = World(ball(2))  # 2D: closed-form angle, nothing to count
+    w2.set_positions(w2.positions + 0.1 * rng.normal(size=w2.positions.shape))
+    assert w2.step().rotation_cap_hits == 0
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -413,7 +442,7 @@ def _busy_world(dim, **kw):
     pos = np.full(dim, 3.0)
     pos[0] = -1.5
     return World(ball(dim), gravity=g, floor=-1.0, damping=1.0, control_dt=0.03,
-                 plasticity=Plasticity(), volume_blend=0.3,
+                 plasticity=Plasticity(), volume_stiffness=0.3,
                  manipulator=Manipulator(radius=1.0, position=pos, max_speed=5.0), **kw)
 
 
@@ -509,6 +538,7 @@ def test_energy_blow_up_is_detected():
     w.set_positions(w.positions + 0.01 * rng.normal(size=w.positions.shape))
     before = w.get_state()
     w.dt_max *= 3.0  # beyond the stability bound, as no setting can make it
+    w._travel = np.inf  # nor would the sub-steps follow the speed of the blow-up
     with pytest.raises(SimulationDiverged):
         w.step()
     np.testing.assert_array_equal(w.positions, before.positions)
@@ -547,6 +577,7 @@ def test_substep_bound_uses_the_actual_damping_rate():
     # (the limit must not ratchet up with the energy it is meant to bound).
     om = w._omega
     w.dt_max = w.safety_factor * (-damping + np.sqrt(damping**2 + 4 * om**2)) / om**2
+    w._travel = np.inf  # nor would the sub-steps follow the speed of the blow-up
     w.set_positions(x0)
     with pytest.raises(SimulationDiverged, match="above the bound"):
         for _ in range(6):
@@ -574,7 +605,7 @@ def test_step_result_energies_match_the_world(dim):
 def test_serial_and_parallel_agree_on_a_large_3d_mesh():
     mesh = build_mesh(make_shape("box", 3, 24), max_level=0, stiffness=1000.0)
     assert mesh.n_elements > 10_000
-    kw = dict(gravity=(0.0, 0.0, -9.81), floor=-0.5, damping=1.0, volume_blend=0.3,
+    kw = dict(gravity=(0.0, 0.0, -9.81), floor=-0.5, damping=1.0, volume_stiffness=0.3,
               plasticity=Plasticity(yield_strain=0.01), control_dt=0.01)
     rng = np.random.default_rng(4)
     x0 = np.asarray(mesh.rest_positions) + 0.05 * rng.normal(size=(mesh.n_vertices, 3))

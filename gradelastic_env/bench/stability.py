@@ -59,6 +59,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..envs import ENV_IDS
+from ..sim.contact import surface_triangles
 from ..sim.mesh import build_mesh
 from ..sim.voxels import make_shape
 from ..sim.world import HalfPlane, Manipulator, SimulationDiverged, World
@@ -267,6 +268,105 @@ def sweep_case(name: str, group: str, *, speed: float, stiffness: float = 4.0,
     return res
 
 
+def centre_inside_3d(x: np.ndarray, triangles: np.ndarray, point) -> bool:
+    """Whether ``point`` is inside the closed surface of ``triangles`` (a ray along
+    +x crosses it an odd number of times; Möller–Trumbore)."""
+    p = np.asarray(point, dtype=np.float64)
+    a, b, c = x[triangles[:, 0]], x[triangles[:, 1]], x[triangles[:, 2]]
+    e1, e2 = b - a, c - a
+    d = np.array([1.0, 1e-7, 2e-7])  # off the axes: no ray through a vertex or an edge
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > 1e-15
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = p - a
+    u = inv * np.einsum("ij,ij->i", s, h)
+    q = np.cross(s, e1)
+    w = inv * (q @ d)
+    t = inv * np.einsum("ij,ij->i", e2, q)
+    hit = ok & (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 0)
+    return bool(np.count_nonzero(hit) % 2)
+
+
+def thrown_case(name: str, group: str, *, dim: int = 2, voxels_per_second: float,
+                stiffness: float = 4.0, size: int | None = None,
+                control_dt: float = 1.0 / 300.0) -> dict:
+    """The body (1 across) thrown at ``voxels_per_second`` at a still circle (sphere)
+    of radius 0.15 in its path, no table, no gravity. Passes if the circle never gets
+    into the body (its centre never inside the body's outline, no surface vertex
+    inside the circle after a step: a soft body may wrap round it and slide off to a
+    side, but not pass through it), the energy never grows and the shape recovers.
+    The checks come every ``control_dt`` = 1/300 s, often enough that a body even at
+    1,000 voxels/s cannot pass the circle between two of them (it moves a fifth of
+    its size), while the sub-steps are the world's own."""
+    size = size or (16 if dim == 2 else 8)
+    mesh = _ball(dim, size, stiffness)
+    X = np.asarray(mesh.rest_positions)
+    body = float(np.max(np.ptp(X, axis=0)))
+    c = X.mean(axis=0)
+    radius = 0.15
+    centre = c.copy()
+    centre[0] += 0.5 + radius + 0.1
+    manip = Manipulator(radius=radius, position=centre, max_speed=0.0, friction=0.3)
+    world = World(mesh, damping=4.0 * math.sqrt(stiffness), manipulator=manip,
+                  control_dt=control_dt)
+    speed = voxels_per_second * mesh.voxel_size
+    v = np.zeros_like(X)
+    v[:, 0] = speed
+    world.set_positions(X, v)
+    surface = np.asarray(mesh.surface_vertices)
+    if dim == 2:
+        edges = np.asarray(mesh.surface_edges)
+        enclosed = lambda x: centre_inside(x, edges, centre)  # noqa: E731
+    else:
+        triangles = surface_triangles(mesh.surface_faces)
+        enclosed = lambda x: centre_inside_3d(x, triangles, centre)  # noqa: E731
+    inside = [0, 0]  # steps with a surface vertex inside the circle, with it enclosed
+
+    def drive(w, t):  # called before each step: look at the state the last one left
+        x = np.asarray(w.positions)
+        gap = np.linalg.norm(x[surface] - centre, axis=1)
+        inside[0] += int(np.any(gap < radius * (1.0 - 1e-6)))
+        inside[1] += int(enclosed(x))
+
+    e0 = world.kinetic_energy()
+    wall_t = time.perf_counter()
+    out = _run_world(world, X, body, 20.0, control_dt, e0, drive=drive, settle_from=1.0)
+    wall_t = time.perf_counter() - wall_t
+    finite, erel, sub, rec, dev, t, steps, note, _ = out
+    res = _result(name, group, finite, erel, PASSIVE_ENERGY_BOUND, sub, rec, True, dev, t,
+                  wall_t, steps, note, dim=dim, stiffness=stiffness, control_dt=control_dt,
+                  voxels_per_second=voxels_per_second, elements=mesh.n_elements,
+                  vertices=mesh.n_vertices)
+    res.update(steps_with_vertex_inside=inside[0], steps_enclosed=inside[1])
+    res["passed"] = bool(res["passed"] and inside == [0, 0])
+    return res
+
+
+def squash_volume_case(name: str, group: str, *, dim: int, size: int,
+                       volume_stiffness: float, stiffness: float = 4.0,
+                       control_dt: float = 1.0 / 30.0, max_time: float = 3.0) -> dict:
+    """A free undamped body squashed to 20% of its height and released with the volume
+    energy on: passes if it stays finite and never gains energy (no recovery: undamped)."""
+    mesh = _ball(dim, size, stiffness)
+    X = np.asarray(mesh.rest_positions)
+    body = float(np.max(np.ptp(X, axis=0)))
+    world = World(mesh, volume_stiffness=volume_stiffness, control_dt=control_dt)
+    c = X.mean(axis=0)
+    x = X.copy()
+    x[:, -1] = c[-1] + 0.2 * (X[:, -1] - c[-1])
+    world.set_positions(x)
+    e0 = world.elastic_energy()
+    wall = time.perf_counter()
+    out = _run_world(world, X, body, max_time, control_dt, e0, settle_from=max_time)
+    wall = time.perf_counter() - wall
+    finite, erel, sub, rec, dev, t, steps, note, _ = out
+    return _result(name, group, finite, erel, PASSIVE_ENERGY_BOUND, sub, rec, False, dev, t,
+                   wall, steps, note, dim=dim, stiffness=stiffness,
+                   volume_stiffness=volume_stiffness, elements=mesh.n_elements,
+                   vertices=mesh.n_vertices)
+
+
 def env_case(env_id: str, steps: int, seed: int = 0, energy_every: int = 10, **kwargs) -> dict:
     """Random actions for ``steps`` env steps (reset on episode end)."""
     import gymnasium as gym
@@ -372,6 +472,19 @@ def _cases(quick: bool):
     cases.append(("extreme pinned", lambda: sweep_case(
         "E=1e6, control_dt=1/10, manipulator 50 body lengths/s, pinned", "extreme", speed=50.0,
         stiffness=1e6, control_dt=0.1, wall=True)))
+    # A body thrown at a still circle (sphere): the sub-steps follow its speed, so it
+    # never passes through
+    for dim, speeds in ((2, (10.0, 100.0, 1000.0)), (3, (10.0, 100.0, 1000.0))):
+        for vps in speeds:
+            cases.append((f"{dim}D thrown {vps:g}", lambda dim=dim, vps=vps: thrown_case(
+                f"{dim}D body thrown at {vps:g} voxels/s at a still circle", "thrown", dim=dim,
+                voxels_per_second=vps)))
+    # Squashed to 20% of its height and released, undamped, with the volume energy
+    for dim, size, vols in ((2, 16, (0.0, 1.0, 10.0, 100.0)), (3, 8, (0.0, 1.0, 10.0))):
+        for vol in vols:
+            cases.append((f"{dim}D squash volume {vol:g}", lambda dim=dim, size=size, vol=vol:
+                          squash_volume_case(f"{dim}D squashed to 20%, volume_stiffness={vol:g}",
+                                             "volume", dim=dim, size=size, volume_stiffness=vol)))
     n_steps = 2000 if quick else 100_000
     for env_id in ENV_IDS:
         cases.append((env_id, lambda env_id=env_id: env_case(env_id, n_steps)))

@@ -34,9 +34,10 @@ COMMON_KEYWORDS = (
     "stiffness",
     "density",
     "damping",
-    "volume_blend",
+    "volume_stiffness",
     "table_friction",
     "control_dt",
+    "max_substeps",
     "manipulator_radius",
     "manipulator_speed",
     "manipulator_friction",
@@ -134,12 +135,16 @@ class TabletopEnv(gym.Env):
             walls=walls,
             table_friction=cfg["table_friction"],
             damping=cfg["damping"],
-            volume_blend=cfg["volume_blend"],
+            volume_stiffness=cfg["volume_stiffness"],
             plasticity=plasticity,
             control_dt=self._dt,
             manipulator=manipulator,
+            max_substeps=cfg["max_substeps"],
         )
+        # the sub-steps the stability bound asks for; a step of a fast body takes more
+        # (info["substeps"] is the last step's own count)
         self.substeps, self.substep_dt = self.world.substeps_for(self._dt)
+        self._last_substeps = self.substeps
         # Surface vertices in loop order (outer loops counter-clockwise, holes clockwise).
         self._loops = mesh.surface_loops()
         self._surface = np.concatenate(self._loops)
@@ -241,7 +246,7 @@ class TabletopEnv(gym.Env):
         return {
             "elements": self.mesh.n_elements,
             "vertices": self.mesh.n_vertices,
-            "substeps": self.substeps,
+            "substeps": self._last_substeps,
             "contact_force": self._contact_force.copy(),
             "diverged": self._diverged,
         }
@@ -252,6 +257,7 @@ class TabletopEnv(gym.Env):
         super().reset(seed=seed)
         self._contact_force[:] = 0.0
         self._diverged = False
+        self._last_substeps = self.substeps
         self._sample_task()
         info = {**self._base_info(), **self._reset_info()}
         if self.render_mode == "human":
@@ -272,6 +278,7 @@ class TabletopEnv(gym.Env):
         try:
             result = self.world.step(self._dt)
             self._contact_force[:] = result.contact_force
+            self._last_substeps = result.substeps
         except SimulationDiverged:
             # The world rolled back to the last good state: end the episode there.
             self._diverged = True

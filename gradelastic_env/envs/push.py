@@ -79,9 +79,10 @@ class PushEnv(TabletopEnv):
     - ``shape`` (``"ball"``): a primitive (``ball``, ``box``, ``ring``, ``lshape``,
       ``star``) or a ``.png`` / ``.npy`` mask path; ``size`` voxels across;
     - ``body_diameter``: the body's size in world units;
-    - ``stiffness``, ``density``, ``damping``, ``volume_blend`` (``[0, 1)``, the
-      blend of each element's volume-keeping linear fit into its goals; not a
-      Poisson ratio): the material (stiffer costs sub-steps, never stability);
+    - ``stiffness``, ``density``, ``damping``, ``volume_stiffness`` (``>= 0``, 0:
+      off; the stiffness of each element's volume energy relative to its shape
+      stiffness; not a Poisson ratio): the material (stiffer costs sub-steps,
+      never stability);
     - ``table_friction`` (deceleration ``mu g`` of the table), ``control_dt``;
     - ``manipulator_radius``, ``manipulator_speed``, ``manipulator_friction``;
     - ``grade``, ``max_level``: the gradational mesh; ``element_budget``: pick
@@ -96,9 +97,10 @@ class PushEnv(TabletopEnv):
 
     ## Version History
 
-    - v0: initial version (the keyword ``poisson`` was renamed ``volume_blend``, and
-      ``info["mesh"]``, a string, left ``info`` for ``repr``, in the package's
-      re-layout).
+    - v0: initial version. Since: ``poisson``, a goal blend that added energy, was
+      replaced by ``volume_stiffness``, a volume energy; ``info["mesh"]``, a string,
+      left ``info`` for ``repr``; ``max_substeps`` bounds the sub-steps of a step,
+      which follow the body's speed (``info["substeps"]`` is the step's own).
     """
 
     scene_name = "push"

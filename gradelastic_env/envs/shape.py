@@ -174,7 +174,7 @@ class ShapeEnv(TabletopEnv):
     ## Arguments
 
     As for ``GradElastic/Push-v0`` (``shape``, ``size``, ``body_diameter``,
-    ``stiffness``, ``density``, ``damping``, ``volume_blend``, ``table_friction``,
+    ``stiffness``, ``density``, ``damping``, ``volume_stiffness``, ``table_friction``,
     ``control_dt``, ``manipulator_radius``, ``manipulator_speed``,
     ``manipulator_friction``, ``grade``, ``max_level``, ``element_budget``,
     ``arena_half_size``, ``render_width``, ``render_height``), plus
@@ -193,9 +193,10 @@ class ShapeEnv(TabletopEnv):
     ## Version History
 
     - v0: initial version (default targets: one-sided presses; the first draft's
-      family also held ``ellipse_1.4`` and ``squeeze_0.7``); in the package's
-      re-layout ``poisson`` became ``volume_blend`` and ``info["target"]`` (a
-      name) became ``info["target_index"]``.
+      family also held ``ellipse_1.4`` and ``squeeze_0.7``). Since: ``poisson``, a
+      goal blend that added energy, was replaced by ``volume_stiffness``, a volume
+      energy; ``info["target"]`` (a name) became ``info["target_index"]``;
+      ``max_substeps`` as in Push-v0.
     """
 
     scene_name = "shape"

@@ -14,17 +14,22 @@ world; only ``material`` changes with the sub-step length)::
                                                      rotations (E, r), rest offsets (nnz, d)
     body         = (offsets, verts, q0, k, mass_share, rest_det, vinc_offsets, vinc,
                     inv_mass, mass)                  the mesh's constant arrays
-    material     = (damping, beta, plastic, yield_strain, creep_dt, cap, max_iter, tol)
+    material     = (damping, volume_stiffness, plastic, yield_strain, creep_dt, cap,
+                    max_iter, tol)
     surroundings = (gravity, has_gravity, table_drag, table_friction,
                     plane_normal, plane_offset, plane_friction)
     manipulator  = (has_manip, center, mvel, radius, friction, sides, n_surface, near,
                     force_step, force_sum)
     self_contact = (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices,
                     order, keys, reference, candidates, status, thickness, margin, exclude)
-    work         = (entry_force, elem_energy, rot_scratch)
+    work         = (entry_force, elem_energy, rot_scratch, cap_hits)
+                                                     cap_hits (E,) int: 3D rotation solves
+                                                     that hit max_iter (the world zeroes it)
+    tangles      = (element_body, body_tangled, body_first, rotation_sums)
+                                                     per connected body: which are tangled
 
-``status = (list valid, candidate count, overflows, tangled)``: the tangled flag
-(:mod:`~gradelastic_env.sim.tangled`) rides in it. The serial :func:`advance` and
+``status = (list valid, candidate count, overflows, tangled)``: whether any body is
+tangled (:mod:`~gradelastic_env.sim.tangled`) rides in it. The serial :func:`advance` and
 :func:`advance_parallel` share every step but the ``prange`` loops of the element
 and vertex passes.
 
@@ -39,13 +44,13 @@ from numba import njit, prange
 from . import contact as _contact_module
 from . import elastic as _elastic_module
 from . import self_contact as _self_contact_module
+from . import tangled as _tangled_module
 from .contact import circle_contact_sides, sphere_contact
 from .elastic import (
     element_energy_range,
     element_range_2d,
     element_range_3d,
     n_chunks,
-    shared_rotation,
     state_summary,
     sum_energy,
     vertex_range_2d,
@@ -53,44 +58,49 @@ from .elastic import (
 )
 from .numba_cache import tie_cache_to_callees
 from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
-from .tangled import SHARED_ROTATION_ITERATIONS
+from .tangled import SHARED_ROTATION_ITERATIONS, shared_rotations
 
 __all__ = ["advance", "advance_parallel"]
 
 
 @njit(cache=True)
 def _mode(material, self_contact):
-    """``(tangled, beta, plastic)`` for this control step: a tangled body relaxes with
-    one shared rotation, without the linear-fit blend or plastic creep."""
+    """``(tangled, plastic)`` for this control step: a tangled body relaxes with one
+    shared rotation, without plastic creep. (The volume energy stays on: it is an
+    energy of the positions alone, so the reported energy stays the one the forces
+    descend, also across the step that untangles the body.)"""
     tangled = self_contact[11][3] != 0
     if tangled:
-        return True, 0.0, False
-    return False, material[1], material[2]
+        return True, False
+    return False, material[2]
 
 
 @njit(cache=True)
-def _share_rotation(tangled, state, body, material):
+def _share_rotation(tangled, state, body, material, tangles):
+    """With a body tangled: its shared rotation, and every other element's own, into
+    ``rot`` (:func:`~gradelastic_env.sim.tangled.shared_rotations`)."""
     if tangled:
         x, _, rot, q = state
-        shared_rotation(x, body[0], body[1], q, body[3], rot, SHARED_ROTATION_ITERATIONS,
-                        material[7])
+        element_body, body_tangled, body_first, acc = tangles
+        shared_rotations(x, body[0], body[1], q, body[3], rot, element_body, body_tangled,
+                         body_first, SHARED_ROTATION_ITERATIONS, material[7], material[6], acc)
 
 
 @njit(cache=True)
-def _elements(lo, hi, last, tangled, beta, plastic, state, body, material, work):
+def _elements(lo, hi, last, tangled, plastic, state, body, material, work):
     """Element forces of elements ``lo <= e < hi`` (2D or 3D by ``x``)."""
     x, v, rot, q = state
     offsets, verts, q0, k, mass_share, rest_det = body[0], body[1], body[2], body[3], body[4], body[5]
-    damping, _, _, yield_strain, creep_dt, cap, max_iter, tol = material
-    entry_force, elem_energy, _ = work
+    damping, volume_stiffness, _, yield_strain, creep_dt, cap, max_iter, tol = material
+    entry_force, elem_energy, cap_hits = work[0], work[1], work[3]
     if x.shape[1] == 2:
         element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                         creep_dt, cap, last, tangled)
+                         entry_force, elem_energy, damping, volume_stiffness, plastic,
+                         yield_strain, creep_dt, cap, last, tangled)
     else:
         element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                         entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                         creep_dt, cap, max_iter, tol, tangled)
+                         entry_force, elem_energy, cap_hits, damping, volume_stiffness,
+                         plastic, yield_strain, creep_dt, cap, max_iter, tol, tangled)
 
 
 @njit(cache=True)
@@ -112,7 +122,7 @@ def _end_energy(lo, hi, tangled, state, body, material, work):
     """Elastic energy of elements ``lo <= e < hi`` after the step (``rot`` untouched)."""
     x, _, rot, q = state
     element_energy_range(lo, hi, x, body[0], body[1], q, body[3], rot, work[2], material[6],
-                         material[7], work[1], tangled)
+                         material[7], work[1], tangled, material[1])
 
 
 @njit(cache=True)
@@ -164,48 +174,65 @@ def _contacts(dt, state, body, manipulator, self_contact, work):
 
 
 @njit(cache=True)
-def _summary(n_sub, energy, contacts, state, body, surroundings, work):
+def _max_speed(v):
+    """``max_i |v_i|`` (a NaN is left to the step's finiteness check)."""
+    top = 0.0
+    for i in range(v.shape[0]):
+        s = 0.0
+        for a in range(v.shape[1]):
+            s += v[i, a] * v[i, a]
+        if s > top:
+            top = s
+    return top**0.5
+
+
+@njit(cache=True)
+def _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work):
     end_energy = sum_energy(work[1])
     finite, kinetic, potential, vmax = state_summary(state[0], state[1], body[9],
                                                      surroundings[0], surroundings[1])
-    return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax
+    return n_sub, energy, contacts, end_energy, finite, kinetic, potential, vmax, fastest
 
 
 @njit(cache=True)
 def advance(n_sub, dt, energy_limit, state, body, material, surroundings, manipulator,
-            self_contact, work):
+            self_contact, work, tangles):
     """Run ``n_sub`` sub-steps of length ``dt`` (serial); the bundles are the module's.
 
-    Returns ``(done, energy, contacts, end_energy, finite, kinetic, potential, vmax)``:
+    Returns ``(done, energy, contacts, end_energy, finite, kinetic, potential, vmax,
+    fastest)``:
     ``done < n_sub`` means the elastic energy at the start of sub-step ``done`` was
     non-finite or above ``energy_limit`` (the caller rolls back). After a complete
     step, ``end_energy`` is the elastic energy of the final state (as
     :func:`~gradelastic_env.sim.elastic.element_energy` with ``max_iter``, ``tol``;
     ``rot`` is not touched by it) and ``finite, kinetic, potential, vmax`` its
-    :func:`~gradelastic_env.sim.elastic.state_summary`. ``force_sum (d,)``
+    :func:`~gradelastic_env.sim.elastic.state_summary`; ``fastest`` the largest vertex
+    speed after any sub-step's update (the world's travel bound). ``force_sum (d,)``
     accumulates the per-sub-step force on the manipulator; ``center (d,)`` is moved.
     """
     n_el = body[0].shape[0] - 1
     n_v = state[0].shape[0]
-    tangled, beta, plastic = _mode(material, self_contact)
+    tangled, plastic = _mode(material, self_contact)
     energy = 0.0
     contacts = 0
+    fastest = 0.0  # the largest vertex speed after any sub-step's update
     for s in range(n_sub):
-        _share_rotation(tangled, state, body, material)
-        _elements(0, n_el, s == n_sub - 1, tangled, beta, plastic, state, body, material, work)
+        _share_rotation(tangled, state, body, material, tangles)
+        _elements(0, n_el, s == n_sub - 1, tangled, plastic, state, body, material, work)
         energy = sum_energy(work[1])
         if not energy <= energy_limit:  # NaN fails this comparison too
-            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
+            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0, fastest
         _vertices(0, n_v, dt, state, body, surroundings, work)
+        fastest = max(fastest, _max_speed(state[1]))
         contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
-    _share_rotation(tangled, state, body, material)
+    _share_rotation(tangled, state, body, material, tangles)
     _end_energy(0, n_el, tangled, state, body, material, work)
-    return _summary(n_sub, energy, contacts, state, body, surroundings, work)
+    return _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work)
 
 
 @njit(cache=True, parallel=True)
 def advance_parallel(n_sub, dt, energy_limit, state, body, material, surroundings,
-                     manipulator, self_contact, work, threads):
+                     manipulator, self_contact, work, tangles, threads):
     """:func:`advance` with the element and vertex passes split into one chunk per
     thread (``threads``, from ``numba.get_num_threads()``) in ``prange``.
 
@@ -220,29 +247,32 @@ def advance_parallel(n_sub, dt, energy_limit, state, body, material, surrounding
     n_v = state[0].shape[0]
     nc_el = n_chunks(n_el, threads)
     nc_v = n_chunks(n_v, threads)
-    tangled, beta, plastic = _mode(material, self_contact)
+    tangled, plastic = _mode(material, self_contact)
     energy = 0.0
     contacts = 0
+    fastest = 0.0  # the largest vertex speed after any sub-step's update
     for s in range(n_sub):
         last = s == n_sub - 1
-        _share_rotation(tangled, state, body, material)
+        _share_rotation(tangled, state, body, material, tangles)
         for c in prange(nc_el):
-            _elements(n_el * c // nc_el, n_el * (c + 1) // nc_el, last, tangled, beta, plastic,
+            _elements(n_el * c // nc_el, n_el * (c + 1) // nc_el, last, tangled, plastic,
                       state, body, material, work)
         energy = sum_energy(work[1])
         if not energy <= energy_limit:
-            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0
+            return s, energy, contacts, energy, False, 0.0, 0.0, 0.0, fastest
         for c in prange(nc_v):
             _vertices(n_v * c // nc_v, n_v * (c + 1) // nc_v, dt, state, body, surroundings, work)
+        fastest = max(fastest, _max_speed(state[1]))
         contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
-    _share_rotation(tangled, state, body, material)
+    _share_rotation(tangled, state, body, material, tangles)
     for c in prange(nc_el):
         _end_energy(n_el * c // nc_el, n_el * (c + 1) // nc_el, tangled, state, body, material, work)
-    return _summary(n_sub, energy, contacts, state, body, surroundings, work)
+    return _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work)
 
 
 # Every kernel here calls the other modules' kernels (directly or through the
 # pieces above), so every one is keyed on their sources too.
 for _kernel in (_mode, _share_rotation, _elements, _vertices, _end_energy, _manipulator_contact,
-                _contacts, _summary, advance, advance_parallel):
-    tie_cache_to_callees(_kernel, _elastic_module, _contact_module, _self_contact_module)
+                _contacts, _max_speed, _summary, advance, advance_parallel):
+    tie_cache_to_callees(_kernel, _elastic_module, _contact_module, _self_contact_module,
+                         _tangled_module)

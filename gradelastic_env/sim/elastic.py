@@ -1,5 +1,5 @@
 """Elastic-element kernels (DESIGN.md §2, the paper's §2.6): goals, forces, damping,
-β-blending, plasticity, and the symplectic-Euler vertex update.
+the volume energy, plasticity, and the symplectic-Euler vertex update.
 
 Every function here is a free ``@njit(cache=True)`` kernel over flat arrays with the
 layout below; none allocates per call in its hot loop (the caller owns the
@@ -27,6 +27,8 @@ Array layout (``E`` elements, ``V`` vertices, ``nnz`` element entries, ``d`` dim
   ``r = 4`` the 3D unit quaternion ``(w, x, y, z)``; warm start for the next call;
 * ``entry_force (nnz, d)`` — workspace: force on each entry's vertex from its
   element (elastic + damping); ``elem_energy (E,)`` — workspace: elastic energy;
+  ``cap_hits (E,)`` int — per element, the 3D rotation solves that hit the iteration
+  cap without converging (accumulated; the world zeroes it each control step);
 * ``vinc_offsets (V+1,)``, ``vinc (nnz,)`` — CSR vertex → entries
   (``Mesh.vertex_incidence_offsets`` / ``Mesh.vertex_incidence``): the per-vertex
   gather reads only, so the per-vertex loop is race-free in parallel;
@@ -51,6 +53,7 @@ from numba import njit
 __all__ = [
     "rotation_2d",
     "extract_rotation_3d",
+    "extract_rotation_3d_converged",
     "quat_to_matrix",
     "element_range_2d",
     "element_range_3d",
@@ -58,10 +61,9 @@ __all__ = [
     "vertex_range_3d",
     "element_energy",
     "element_energy_range",
+    "volume_fit_2d",
+    "volume_fit_3d",
     "rest_determinants",
-    "shared_rotation",
-    "min_volume_ratio",
-    "rotation_gap",
     "state_summary",
     "n_chunks",
     "sum_energy",
@@ -122,25 +124,78 @@ def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
     ``R ← exp(ω) R`` on the unit quaternion ``(qw, qx, qy, qz)`` for at most
     ``max_iter`` steps, stopping once ``|ω| < tol`` (radians). The fixed point is
     ``Σ_j R e_j × A e_j = 0`` — the paper's condition (2) — and the result is always a
-    proper rotation, also for ``det A <= 0``. Returns the new quaternion.
+    proper rotation, also for ``det A <= 0``. Returns the new quaternion (see
+    :func:`extract_rotation_3d_converged` for whether it met ``tol``).
     """
+    qw, qx, qy, qz, _ = extract_rotation_3d_converged(a00, a01, a02, a10, a11, a12, a20,
+                                                      a21, a22, qw, qx, qy, qz, max_iter, tol)
+    return qw, qx, qy, qz
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def extract_rotation_3d_converged(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
+                                  qz, max_iter, tol):
+    """:func:`extract_rotation_3d`, also returning whether it converged: ``(qw, qx, qy,
+    qz, converged)``, ``converged`` False when all ``max_iter`` steps ran without the
+    update angle falling below ``tol`` (the cap was hit; also for ``max_iter = 0``)
+    or the update was NaN."""
+    converged = False
     # ε relative to A's size so the step is scale-free (voxel_size does not matter).
     eps = 1e-9 * (abs(a00) + abs(a01) + abs(a02) + abs(a10) + abs(a11) + abs(a12)
                   + abs(a20) + abs(a21) + abs(a22)) + 1e-300
     for _ in range(max_iter):
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(qw, qx, qy, qz)
-        # Σ_j column_j(R) × column_j(A)
-        wx = (r10 * a20 - r20 * a10) + (r11 * a21 - r21 * a11) + (r12 * a22 - r22 * a12)
-        wy = (r20 * a00 - r00 * a20) + (r21 * a01 - r01 * a21) + (r22 * a02 - r02 * a22)
-        wz = (r00 * a10 - r10 * a00) + (r01 * a11 - r11 * a01) + (r02 * a12 - r12 * a02)
-        den = abs(r00 * a00 + r10 * a10 + r20 * a20 + r01 * a01 + r11 * a11 + r21 * a21
-                  + r02 * a02 + r12 * a12 + r22 * a22) + eps
-        inv = 1.0 / den
-        wx *= inv
-        wy *= inv
-        wz *= inv
+        # g = Σ_j column_j(R) × column_j(A): the gradient of tr(Rᵀ A) over a turn ω of
+        # R ← exp(ω) R. Müller's step is ω = g / |tr(Rᵀ A)|; its fixed point is the
+        # paper's condition Σ_j R q_j × p_j = 0. It converges linearly (about a third
+        # per iteration), so a cold or strained element needs tens of iterations.
+        gx = (r10 * a20 - r20 * a10) + (r11 * a21 - r21 * a11) + (r12 * a22 - r22 * a12)
+        gy = (r20 * a00 - r00 * a20) + (r21 * a01 - r01 * a21) + (r22 * a02 - r02 * a22)
+        gz = (r00 * a10 - r10 * a00) + (r01 * a11 - r11 * a01) + (r02 * a12 - r12 * a02)
+        # Newton's step on the same objective: tr(exp(ω)ᵀ... ) to second order is
+        # gᵀω - ½ ωᵀ H ω with H = tr(N) I - sym(N), N = A Rᵀ, so ω = H⁻¹ g (quadratic
+        # convergence: a warm start converges in one or two). Müller's step replaces
+        # H by tr(N) I; it is kept where H is not safely positive definite (an
+        # inverted or flat element far from its optimum), and a Newton turn is capped
+        # at one radian, so every step still increases tr(Rᵀ A).
+        n00 = a00 * r00 + a01 * r01 + a02 * r02
+        n11 = a10 * r10 + a11 * r11 + a12 * r12
+        n22 = a20 * r20 + a21 * r21 + a22 * r22
+        n01 = 0.5 * ((a00 * r10 + a01 * r11 + a02 * r12) + (a10 * r00 + a11 * r01 + a12 * r02))
+        n02 = 0.5 * ((a00 * r20 + a01 * r21 + a02 * r22) + (a20 * r00 + a21 * r01 + a22 * r02))
+        n12 = 0.5 * ((a10 * r20 + a11 * r21 + a12 * r22) + (a20 * r10 + a21 * r11 + a22 * r12))
+        trace = n00 + n11 + n22
+        h00 = trace - n00
+        h11 = trace - n11
+        h22 = trace - n22
+        # 3x3 symmetric solve by cofactors; positive definite iff the leading minors are
+        c00 = h11 * h22 - n12 * n12
+        c01 = n01 * h22 + n12 * n02  # cofactors of H (off-diagonals of H are -n_ij)
+        c02 = n01 * n12 + h11 * n02
+        c11 = h00 * h22 - n02 * n02
+        c12 = h00 * n12 + n01 * n02
+        c22 = h00 * h11 - n01 * n01
+        det = h00 * c00 - n01 * c01 - n02 * c02
+        newton = h00 > 0.1 * eps and c22 > 0.01 * eps * eps and det > 1e-3 * eps * eps * eps
+        if newton:
+            inv = 1.0 / det
+            wx = (c00 * gx + c01 * gy + c02 * gz) * inv
+            wy = (c01 * gx + c11 * gy + c12 * gz) * inv
+            wz = (c02 * gx + c12 * gy + c22 * gz) * inv
+            step2 = wx * wx + wy * wy + wz * wz
+            if step2 > 1.0:  # a trust region of one radian
+                shrink = 1.0 / math.sqrt(step2)
+                wx *= shrink
+                wy *= shrink
+                wz *= shrink
+        else:
+            inv = 1.0 / (abs(trace) + eps)
+            wx = gx * inv
+            wy = gy * inv
+            wz = gz * inv
         angle2 = wx * wx + wy * wy + wz * wz
         if not angle2 >= tol * tol:  # also stops on NaN, which the caller then reports
+            converged = angle2 < tol * tol
             break
         # dq = exp(ω/2) = (cos h, sin(h)/|ω| ω) with h = |ω|/2. A warm-started step is
         # tiny: for h < 0.01 the series in h² through h⁶ (truncation < 1e-20) is exact
@@ -168,7 +223,7 @@ def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
     qx *= inv_norm
     qy *= inv_norm
     qz *= inv_norm
-    return qw, qx, qy, qz
+    return qw, qx, qy, qz, converged
 
 
 @njit(cache=True, fastmath=_CONTRACT)
@@ -193,6 +248,88 @@ def angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz):
 
 
 # ----------------------------------------------------------------------------------
+# Volume term (DESIGN.md §2: an energy, not a goal blend)
+#
+# E_v = ½ κ_e (J_e - 1)² with J_e = det F_e, F_e = A S⁻¹ the element's linear fit
+# (A = Σ_i p_i q_iᵀ, S = Σ_i q_i q_iᵀ), κ_e = volume_stiffness · k_e Σ_i |q_i|² (in the
+# mesh's material stiffness mode volume_stiffness · E · V_e). F is linear in x, and
+# ∂J/∂F = cof(F), so ∂E_v/∂x_i = κ (J - 1) cof(F) S⁻¹ q_i; the centre's share,
+# -1/n Σ_j cof(F) S⁻¹ q_j, vanishes since Σ_j q_j = 0. cof(F) is a polynomial in F,
+# finite for flat and inverted elements. Σ_i f_i = 0 (Σ q = 0) and E_v is invariant
+# under x → Q x (J unchanged), so the element's net force and torque are zero.
+# The helpers take and return scalars only, so the hot loops may call them.
+# ----------------------------------------------------------------------------------
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def volume_fit_2d(a00, a01, a10, a11, s00, s01, s11):
+    """``(ok, J, g00, g01, g10, g11)`` of a 2D element: ``J = det(A S⁻¹)`` and
+    ``G = cof(A S⁻¹) S⁻¹`` (so ``∂J/∂x_i = G q_i``); ``ok`` False for a degenerate
+    rest shape (``det S <= 0``: no volume term)."""
+    sdet = s00 * s11 - s01 * s01
+    if not sdet > 0.0:
+        return False, 1.0, 0.0, 0.0, 0.0, 0.0
+    inv = 1.0 / sdet
+    i00 = s11 * inv  # S⁻¹
+    i01 = -s01 * inv
+    i11 = s00 * inv
+    f00 = a00 * i00 + a01 * i01  # F = A S⁻¹
+    f01 = a00 * i01 + a01 * i11
+    f10 = a10 * i00 + a11 * i01
+    f11 = a10 * i01 + a11 * i11
+    jac = f00 * f11 - f01 * f10
+    # cof(F) = [[f11, -f10], [-f01, f00]]; G = cof(F) S⁻¹
+    g00 = f11 * i00 - f10 * i01
+    g01 = f11 * i01 - f10 * i11
+    g10 = -f01 * i00 + f00 * i01
+    g11 = -f01 * i01 + f00 * i11
+    return True, jac, g00, g01, g10, g11
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def volume_fit_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, s11, s12,
+                  s22):
+    """``(ok, J, g00, g01, ..., g22)`` of a 3D element (as :func:`volume_fit_2d`)."""
+    c00 = s11 * s22 - s12 * s12  # cofactors of the symmetric S
+    c01 = s02 * s12 - s01 * s22
+    c02 = s01 * s12 - s02 * s11
+    c11 = s00 * s22 - s02 * s02
+    c12 = s01 * s02 - s00 * s12
+    c22 = s00 * s11 - s01 * s01
+    sdet = s00 * c00 + s01 * c01 + s02 * c02
+    if not sdet > 0.0:
+        return False, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    inv = 1.0 / sdet
+    i00, i01, i02, i11, i12, i22 = c00 * inv, c01 * inv, c02 * inv, c11 * inv, c12 * inv, c22 * inv
+    f00 = a00 * i00 + a01 * i01 + a02 * i02  # F = A S⁻¹
+    f01 = a00 * i01 + a01 * i11 + a02 * i12
+    f02 = a00 * i02 + a01 * i12 + a02 * i22
+    f10 = a10 * i00 + a11 * i01 + a12 * i02
+    f11 = a10 * i01 + a11 * i11 + a12 * i12
+    f12 = a10 * i02 + a11 * i12 + a12 * i22
+    f20 = a20 * i00 + a21 * i01 + a22 * i02
+    f21 = a20 * i01 + a21 * i11 + a22 * i12
+    f22 = a20 * i02 + a21 * i12 + a22 * i22
+    k00 = f11 * f22 - f12 * f21  # cof(F) = ∂ det F / ∂F
+    k01 = f12 * f20 - f10 * f22
+    k02 = f10 * f21 - f11 * f20
+    k10 = f02 * f21 - f01 * f22
+    k11 = f00 * f22 - f02 * f20
+    k12 = f01 * f20 - f00 * f21
+    k20 = f01 * f12 - f02 * f11
+    k21 = f02 * f10 - f00 * f12
+    k22 = f00 * f11 - f01 * f10
+    jac = f00 * k00 + f01 * k01 + f02 * k02
+    return (True, jac,
+            k00 * i00 + k01 * i01 + k02 * i02, k00 * i01 + k01 * i11 + k02 * i12,
+            k00 * i02 + k01 * i12 + k02 * i22,
+            k10 * i00 + k11 * i01 + k12 * i02, k10 * i01 + k11 * i11 + k12 * i12,
+            k10 * i02 + k11 * i12 + k12 * i22,
+            k20 * i00 + k21 * i01 + k22 * i02, k20 * i01 + k21 * i11 + k22 * i12,
+            k20 * i02 + k21 * i12 + k22 * i22)
+
+
+# ----------------------------------------------------------------------------------
 # Per-element goals and forces
 #
 # The element loops are written out per dimension inside ``element_range_2d`` /
@@ -207,17 +344,19 @@ def angular_velocity_3d(i00, i01, i02, i11, i12, i22, lx, ly, lz):
 
 @njit(cache=True, fastmath=_CONTRACT)
 def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                     entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                     creep_dt, cap, store_angle, fixed_rotation):
+                     entry_force, elem_energy, damping, volume_stiffness, plastic,
+                     yield_strain, creep_dt, cap, store_angle, fixed_rotation):
     """Goals and forces of the 2D elements ``e0 <= e < e1``.
 
     Writes ``entry_force (nnz, d)`` (elastic ``k_e (g_i - x_i)`` minus the damping of
     non-rigid motion ``damping * mass_share_e * (v_i - v_cm - ω × p_i)``) and
     ``elem_energy (E,)``; updates ``rot (E, r)`` (the warm start) and, when
     ``plastic``, creeps ``q`` toward ``Rᵀ p`` by ``creep_dt * (1 - yield/strain)``
-    for elements whose strain exceeds ``yield_strain``, within ``cap``. ``beta`` in
-    ``[0, 1)`` blends the volume-keeping linear fit into the goals (0: off; the
-    world's ``volume_blend``).
+    for elements whose strain exceeds ``yield_strain``, within ``cap``.
+    ``volume_stiffness`` (>= 0; 0: off; the world's ``volume_stiffness``) adds the
+    volume energy ``½ κ_e (det F_e - 1)²`` with ``κ_e = volume_stiffness · k_e Σ|q|²``
+    and its force ``-κ_e (J - 1) cof(F) S⁻¹ q_i`` (see :func:`volume_fit_2d`) to
+    ``elem_energy`` and ``entry_force``.
 
     ``store_angle``: write the angle θ = atan2(...) into ``rot``. The force itself
     uses ``(cos θ, sin θ)`` straight from ``A`` (one sqrt instead of atan2, cos and
@@ -225,7 +364,8 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
     where every angle is equally optimal), so a sub-step loop may store it on its
     last sub-step only. ``fixed_rotation``: use the stored ``rot[e]`` as the element's
     rotation instead of fitting it (the world's *tangled* state, in which every
-    element has the one rotation of :func:`shared_rotation`).
+    element has the one rotation of
+    :func:`gradelastic_env.sim.tangled.shared_rotations`).
     """
     has_damp = damping > 0.0
     for e in range(e0, e1):
@@ -281,33 +421,11 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
             sn = s_ / r_
             if store_angle:
                 rot[e, 0] = math.atan2(s_, c_)
-        # Goal map M (g_i = c + M q_i): the rotation, optionally blended with the
-        # area-preserving linear fit (Müller et al. 2005), which stiffens volume change.
+        # Goal map M (g_i = c + M q_i): the rotation.
         m00 = cs
         m01 = -sn
         m10 = sn
         m11 = cs
-        if beta > 0.0:
-            s00 = s01 = s11 = 0.0
-            for j in range(o0, o1):
-                s00 += q[j, 0] * q[j, 0]
-                s01 += q[j, 0] * q[j, 1]
-                s11 += q[j, 1] * q[j, 1]
-            sdet = s00 * s11 - s01 * s01
-            if sdet > 0.0:
-                # A_lin = A_pq A_qq⁻¹
-                l00 = (a00 * s11 - a01 * s01) / sdet
-                l01 = (a01 * s00 - a00 * s01) / sdet
-                l10 = (a10 * s11 - a11 * s01) / sdet
-                l11 = (a11 * s00 - a10 * s01) / sdet
-                ldet = l00 * l11 - l01 * l10
-                # An inverted fit (det <= 0) would hold the inversion: use R alone then.
-                if ldet > 0.0:
-                    f = 1.0 / math.sqrt(ldet)
-                    m00 = beta * l00 * f + (1.0 - beta) * cs
-                    m01 = beta * l01 * f - (1.0 - beta) * sn
-                    m10 = beta * l10 * f + (1.0 - beta) * sn
-                    m11 = beta * l11 * f + (1.0 - beta) * cs
         ke = k[e]
         energy = 0.0
         if has_damp:
@@ -334,6 +452,24 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
                 entry_force[j, 1] = ke * dy
                 energy += dx * dx + dy * dy
         elem_energy[e] = energy * (0.5 * ke)
+        if volume_stiffness > 0.0:
+            # The volume energy ½ κ (J - 1)² (an energy of x: f = -∇E_v, so it cannot
+            # inject energy the way a goal blend does); added after the rotation's
+            # forces, so that with it off every bit is as without it.
+            s00 = s01 = s11 = 0.0
+            for j in range(o0, o1):
+                s00 += q[j, 0] * q[j, 0]
+                s01 += q[j, 0] * q[j, 1]
+                s11 += q[j, 1] * q[j, 1]
+            ok, jac, g00, g01, g10, g11 = volume_fit_2d(a00, a01, a10, a11, s00, s01, s11)
+            if ok:
+                kappa = volume_stiffness * ke * (s00 + s11)
+                dj = jac - 1.0
+                w = -kappa * dj
+                for j in range(o0, o1):
+                    entry_force[j, 0] += w * (g00 * q[j, 0] + g01 * q[j, 1])
+                    entry_force[j, 1] += w * (g10 * q[j, 0] + g11 * q[j, 1])
+                elem_energy[e] += 0.5 * kappa * dj * dj
         if plastic:
             # Strain = RMS deviation of the unrotated shape from the rest shape.
             dev = 0.0
@@ -390,10 +526,16 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
 
 @njit(cache=True, fastmath=_CONTRACT)
 def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
-                     entry_force, elem_energy, damping, beta, plastic, yield_strain,
-                     creep_dt, cap, max_iter, tol, fixed_rotation):
+                     entry_force, elem_energy, cap_hits, damping, volume_stiffness,
+                     plastic, yield_strain, creep_dt, cap, max_iter, tol, fixed_rotation):
     """Goals and forces of the 3D elements ``e0 <= e < e1`` (as :func:`element_range_2d`;
-    ``fixed_rotation`` as in :func:`element_range_2d`)."""
+    ``fixed_rotation`` as in :func:`element_range_2d`).
+
+    Each element's rotation is iterated from its warm start until the update angle
+    is below ``tol`` or ``max_iter`` iterations ran; ``cap_hits (E,)`` (int) counts,
+    per element, the calls that hit ``max_iter`` without converging (not counted with
+    ``fixed_rotation``, which does not iterate). Each element writes only its own
+    entry, so the count is race-free in the ``prange`` passes."""
     has_damp = damping > 0.0
     for e in range(e0, e1):
         o0 = offsets[e]
@@ -454,9 +596,11 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
             entry_force[j, 0] = px
             entry_force[j, 1] = py
             entry_force[j, 2] = pz
-        qw, qx, qy, qz = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22,
-                                             rot[e, 0], rot[e, 1], rot[e, 2], rot[e, 3],
-                                             0 if fixed_rotation else max_iter, tol)
+        qw, qx, qy, qz, converged = extract_rotation_3d_converged(
+            a00, a01, a02, a10, a11, a12, a20, a21, a22, rot[e, 0], rot[e, 1], rot[e, 2],
+            rot[e, 3], 0 if fixed_rotation else max_iter, tol)
+        if not (converged or fixed_rotation):
+            cap_hits[e] += 1
         rot[e, 0] = qw
         rot[e, 1] = qx
         rot[e, 2] = qy
@@ -464,47 +608,6 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(qw, qx, qy, qz)
         m00, m01, m02, m10, m11, m12, m20, m21, m22 = (r00, r01, r02, r10, r11, r12,
                                                        r20, r21, r22)
-        if beta > 0.0:
-            s00 = s01 = s02 = s11 = s12 = s22 = 0.0
-            for j in range(o0, o1):
-                s00 += q[j, 0] * q[j, 0]
-                s01 += q[j, 0] * q[j, 1]
-                s02 += q[j, 0] * q[j, 2]
-                s11 += q[j, 1] * q[j, 1]
-                s12 += q[j, 1] * q[j, 2]
-                s22 += q[j, 2] * q[j, 2]
-            # inverse of the symmetric A_qq by cofactors
-            c00 = s11 * s22 - s12 * s12
-            c01 = s02 * s12 - s01 * s22
-            c02 = s01 * s12 - s02 * s11
-            c11 = s00 * s22 - s02 * s02
-            c12 = s01 * s02 - s00 * s12
-            c22 = s00 * s11 - s01 * s01
-            sdet = s00 * c00 + s01 * c01 + s02 * c02
-            if sdet > 0.0:
-                l00 = (a00 * c00 + a01 * c01 + a02 * c02) / sdet
-                l01 = (a00 * c01 + a01 * c11 + a02 * c12) / sdet
-                l02 = (a00 * c02 + a01 * c12 + a02 * c22) / sdet
-                l10 = (a10 * c00 + a11 * c01 + a12 * c02) / sdet
-                l11 = (a10 * c01 + a11 * c11 + a12 * c12) / sdet
-                l12 = (a10 * c02 + a11 * c12 + a12 * c22) / sdet
-                l20 = (a20 * c00 + a21 * c01 + a22 * c02) / sdet
-                l21 = (a20 * c01 + a21 * c11 + a22 * c12) / sdet
-                l22 = (a20 * c02 + a21 * c12 + a22 * c22) / sdet
-                ldet = (l00 * (l11 * l22 - l12 * l21) - l01 * (l10 * l22 - l12 * l20)
-                        + l02 * (l10 * l21 - l11 * l20))
-                if ldet > 0.0:  # an inverted fit would hold the inversion: R alone then
-                    f = beta / ldet ** (1.0 / 3.0)
-                    b = 1.0 - beta
-                    m00 = f * l00 + b * r00
-                    m01 = f * l01 + b * r01
-                    m02 = f * l02 + b * r02
-                    m10 = f * l10 + b * r10
-                    m11 = f * l11 + b * r11
-                    m12 = f * l12 + b * r12
-                    m20 = f * l20 + b * r20
-                    m21 = f * l21 + b * r21
-                    m22 = f * l22 + b * r22
         ke = k[e]
         energy = 0.0
         if has_damp:
@@ -541,6 +644,30 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
                 entry_force[j, 2] = ke * dz
                 energy += dx * dx + dy * dy + dz * dz
         elem_energy[e] = energy * (0.5 * ke)
+        if volume_stiffness > 0.0:  # the volume energy, as in 2D
+            s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+            for j in range(o0, o1):
+                s00 += q[j, 0] * q[j, 0]
+                s01 += q[j, 0] * q[j, 1]
+                s02 += q[j, 0] * q[j, 2]
+                s11 += q[j, 1] * q[j, 1]
+                s12 += q[j, 1] * q[j, 2]
+                s22 += q[j, 2] * q[j, 2]
+            (ok, jac, g00, g01, g02, g10, g11, g12, g20, g21,
+             g22) = volume_fit_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02,
+                                  s11, s12, s22)
+            if ok:
+                kappa = volume_stiffness * ke * (s00 + s11 + s22)
+                dj = jac - 1.0
+                w = -kappa * dj
+                for j in range(o0, o1):
+                    q0j = q[j, 0]
+                    q1j = q[j, 1]
+                    q2j = q[j, 2]
+                    entry_force[j, 0] += w * (g00 * q0j + g01 * q1j + g02 * q2j)
+                    entry_force[j, 1] += w * (g10 * q0j + g11 * q1j + g12 * q2j)
+                    entry_force[j, 2] += w * (g20 * q0j + g21 * q1j + g22 * q2j)
+                elem_energy[e] += 0.5 * kappa * dj * dj
         if plastic:
             dev = 0.0
             qq = 0.0
@@ -648,10 +775,12 @@ def sum_energy(elem_energy):
 
 @njit(cache=True)
 def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
-                         elem_energy, fixed_rotation):
+                         elem_energy, fixed_rotation, volume_stiffness=0.0):
     """Elastic energy of the elements ``e0 <= e < e1`` into ``elem_energy`` (see
     :func:`element_energy`; only ``rot_scratch`` and ``elem_energy`` are written).
-    ``fixed_rotation``: with the stored rotations ``rot`` as they are (not fitted)."""
+    ``fixed_rotation``: with the stored rotations ``rot`` as they are (not fitted);
+    ``volume_stiffness``: with the volume energy ``½ κ_e (J_e - 1)²`` (as the element
+    kernels)."""
     d = x.shape[1]
     for e in range(e0, e1):
         o0 = offsets[e]
@@ -687,6 +816,16 @@ def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_
                 dx = cs * q[j, 0] - sn * q[j, 1] - (x[verts[j], 0] - c0)
                 dy = sn * q[j, 0] + cs * q[j, 1] - (x[verts[j], 1] - c1)
                 s += dx * dx + dy * dy
+            ev = 0.0
+            if volume_stiffness > 0.0:
+                s00 = s01 = s11 = 0.0
+                for j in range(o0, o1):
+                    s00 += q[j, 0] * q[j, 0]
+                    s01 += q[j, 0] * q[j, 1]
+                    s11 += q[j, 1] * q[j, 1]
+                ok, jac, _, _, _, _ = volume_fit_2d(a00, a01, a10, a11, s00, s01, s11)
+                if ok:
+                    ev = 0.5 * volume_stiffness * k[e] * (s00 + s11) * (jac - 1.0) ** 2
         else:
             a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
             for j in range(o0, o1):
@@ -717,15 +856,32 @@ def element_energy_range(e0, e1, x, offsets, verts, q, k, rot, rot_scratch, max_
                 dy = r10 * q[j, 0] + r11 * q[j, 1] + r12 * q[j, 2] - (x[verts[j], 1] - c1)
                 dz = r20 * q[j, 0] + r21 * q[j, 1] + r22 * q[j, 2] - (x[verts[j], 2] - c2)
                 s += dx * dx + dy * dy + dz * dz
+            ev = 0.0
+            if volume_stiffness > 0.0:
+                s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+                for j in range(o0, o1):
+                    s00 += q[j, 0] * q[j, 0]
+                    s01 += q[j, 0] * q[j, 1]
+                    s02 += q[j, 0] * q[j, 2]
+                    s11 += q[j, 1] * q[j, 1]
+                    s12 += q[j, 1] * q[j, 2]
+                    s22 += q[j, 2] * q[j, 2]
+                fit = volume_fit_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01,
+                                    s02, s11, s12, s22)
+                if fit[0]:
+                    ev = 0.5 * volume_stiffness * k[e] * (s00 + s11 + s22) * (fit[1] - 1.0) ** 2
         elem_energy[e] = 0.5 * k[e] * s
+        if volume_stiffness > 0.0:
+            elem_energy[e] += ev
 
 
 
 
 @njit(cache=True)
 def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
-                   fixed_rotation=False):
-    """Elastic energy ``Σ_e k_e/2 Σ_i |x_i - g_i|²`` without touching any state
+                   fixed_rotation=False, volume_stiffness=0.0):
+    """Elastic energy ``Σ_e k_e/2 Σ_i |x_i - g_i|²`` (plus, with ``volume_stiffness >
+    0``, the volume energy ``Σ_e ½ κ_e (J_e - 1)²``) without touching any state
     (``fixed_rotation``: with the rotations ``rot`` as they are, not fitted).
 
     ``rot`` is only read (copied into the workspace ``rot_scratch (E, r)``, where the
@@ -737,7 +893,7 @@ def element_energy(x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol,
     n = offsets.shape[0] - 1
     out = np.empty(n)
     element_energy_range(0, n, x, offsets, verts, q, k, rot, rot_scratch, max_iter, tol, out,
-                         fixed_rotation)
+                         fixed_rotation, volume_stiffness)
     return sum_energy(out)
 
 
@@ -797,89 +953,6 @@ def _fit(x, verts, o0, o1, q):
             a21 += p2 * q[j, 1]
             a22 += p2 * q[j, 2]
     return a00, a01, a02, a10, a11, a12, a20, a21, a22
-
-
-@njit(cache=True)
-def shared_rotation(x, offsets, verts, q, k, rot, max_iter, tol):
-    """The one rotation minimising ``Σ_e k_e/2 Σ_j |p_j - R q_j|²`` over all elements
-    (the rotation of ``Σ_e k_e A_e``), written into every row of ``rot``; warm-started
-    from ``rot[0]`` in 3D (at most ``max_iter`` iterations down to ``tol``). With it
-    the elements' net torque is zero, so angular momentum is kept."""
-    n = offsets.shape[0] - 1
-    b00 = b01 = b02 = b10 = b11 = b12 = b20 = b21 = b22 = 0.0
-    for e in range(n):
-        a00, a01, a02, a10, a11, a12, a20, a21, a22 = _fit(x, verts, offsets[e],
-                                                           offsets[e + 1], q)
-        ke = k[e]
-        b00 += ke * a00
-        b01 += ke * a01
-        b02 += ke * a02
-        b10 += ke * a10
-        b11 += ke * a11
-        b12 += ke * a12
-        b20 += ke * a20
-        b21 += ke * a21
-        b22 += ke * a22
-    if x.shape[1] == 2:
-        scale = abs(b00) + abs(b01) + abs(b10) + abs(b11)
-        theta = rotation_2d(b00, b01, b10, b11, rot[0, 0], scale)
-        for e in range(n):
-            rot[e, 0] = theta
-        return
-    qw, qx, qy, qz = extract_rotation_3d(b00, b01, b02, b10, b11, b12, b20, b21, b22,
-                                         rot[0, 0], rot[0, 1], rot[0, 2], rot[0, 3],
-                                         max_iter, tol)
-    for e in range(n):
-        rot[e, 0] = qw
-        rot[e, 1] = qx
-        rot[e, 2] = qy
-        rot[e, 3] = qz
-
-
-@njit(cache=True)
-def min_volume_ratio(x, offsets, verts, q):
-    """Smallest ``det A_e / det Σ_j q_j q_jᵀ`` over the elements: the area (volume)
-    ratio of each element's linear fit, negative for an element inside out."""
-    worst = np.inf
-    for e in range(offsets.shape[0] - 1):
-        o0 = offsets[e]
-        o1 = offsets[e + 1]
-        a00, a01, a02, a10, a11, a12, a20, a21, a22 = _fit(x, verts, o0, o1, q)
-        if x.shape[1] == 2:
-            det = a00 * a11 - a01 * a10
-        else:
-            det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
-                   + a02 * (a10 * a21 - a11 * a20))
-        rd = _covariance_det(o0, o1, q)
-        if rd > 0.0 and det / rd < worst:
-            worst = det / rd
-    return worst
-
-
-@njit(cache=True)
-def rotation_gap(x, offsets, verts, q, rot, max_iter, tol):
-    """Largest angle [rad] between an element's own fitted rotation (3D: iterated
-    from ``rot[e]``) and the stored ``rot[e]``; ``π`` for a 2D element whose
-    rotation is undefined. ``rot`` is only read."""
-    worst = 0.0
-    for e in range(offsets.shape[0] - 1):
-        a00, a01, a02, a10, a11, a12, a20, a21, a22 = _fit(x, verts, offsets[e],
-                                                           offsets[e + 1], q)
-        if x.shape[1] == 2:
-            s = a10 - a01
-            c = a00 + a11
-            if s == 0.0 and c == 0.0:
-                return math.pi
-            gap = abs((math.atan2(s, c) - rot[e, 0] + math.pi) % (2.0 * math.pi) - math.pi)
-        else:
-            qw, qx, qy, qz = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21,
-                                                 a22, rot[e, 0], rot[e, 1], rot[e, 2],
-                                                 rot[e, 3], max_iter, tol)
-            dot = abs(qw * rot[e, 0] + qx * rot[e, 1] + qy * rot[e, 2] + qz * rot[e, 3])
-            gap = 2.0 * math.acos(min(1.0, dot))
-        if gap > worst:
-            worst = gap
-    return worst
 
 
 # ----------------------------------------------------------------------------------

@@ -35,8 +35,25 @@ Array layout (``V`` vertices, ``S`` surface vertices, ``E`` surface edges,
 * ``candidates (C, 2) int64`` — ``(vertex, edge)`` pairs tested each sub-step.
 
 Constraints (position projections like the circle's contact, mass-weighted
-along the gradient, so momentum and angular momentum are unchanged, followed
-by removing the velocity that violates them further):
+along the gradient, followed by removing the velocity that violates them
+further, and by a spin of the constraint's vertices that gives them back their
+angular momentum: :func:`_restore_spin`). Momentum and angular momentum
+``Σ m v``, ``Σ m x × v`` are kept up to round-off, as by the elastic forces:
+
+* the gradient ``g`` of a translation- and rotation-invariant constraint sums to
+  zero and has no moment (``Σ g_i = 0``, ``Σ x_i × g_i = 0``), so the position
+  change ``m_i Δx_i = λ g_i`` keeps the centre of mass, and the velocity change
+  ``m_i Δv_i = μ g_i`` (the same gradient: it is parallel to ``Δx_i``) keeps ``Σ m v``
+  and has no moment about the moved positions either;
+* but moving positions under unchanged velocities changes ``Σ m x × v`` by
+  ``τ = Σ m_i Δx_i × v_i = λ Σ g_i × v_i`` (a spinning body's pushed-out vertex
+  would keep its speed at a larger radius; in a body spinning rigidly at ``ω``, a
+  triangle of area ``A`` gives ``τ = 2 ω λ A``). A velocity change along the gradient
+  cannot undo that (no moment), so the vertices of the constraint (the element,
+  or the contact's vertex and edge) get the smallest kinetic change that does: a
+  rigid spin ``Δv_i = -τ/I · perp(x_i - c)`` about their centre of mass ``c``, with
+  ``I = Σ m_i |x_i - c|²``. It adds no momentum and exactly ``-τ`` of angular
+  momentum (the contact is frictionless; this is the only tangential change).
 
 1. *Elements keep their orientation* (:func:`keep_elements_unfolded`): every fan
    triangle (centre, x_i, x_i+1), the centre being the mean of the element's
@@ -53,18 +70,18 @@ by removing the velocity that violates them further):
    pushed apart from the edge's closest point along their line (``Δp = w_p λ n``,
    ``Δa = -w_a (1-t) λ n``, ``Δb = -w_b t λ n``, ``λ = depth / (w_p + (1-t)² w_a +
    t² w_b)``), their approaching normal velocity removed (inelastic,
-   frictionless). A vertex behind the edge is on the material's side (across a
-   thin part of the body) and is left alone. The pairs come from a Verlet list
-   (:func:`list_candidates`): every surface vertex–edge pair within ``margin``,
-   found by a sweep over the vertices sorted along the edge's long axis
-   (insertion sorts: the order barely changes between lists), except pairs closer than ``exclude`` at
-   rest (the edges at a vertex, and the separate vertices that voxels touching
-   only at a corner put at one place). A pair's distance changes by at most
-   twice the largest displacement of a surface vertex relative to their mean
-   (:func:`surface_drift`), so the list is renewed once that exceeds
-   ``(margin - thickness) / 2``. ``thickness`` must exceed how far a vertex moves
-   toward an edge in one sub-step; the world uses 0.3 voxels, above the
-   manipulator's quarter voxel per sub-step.
+   frictionless), their angular momentum restored. A vertex behind the edge is on
+   the material's side (across a thin part of the body) and is left alone. The
+   pairs come from a Verlet list (:func:`list_candidates`): every surface
+   vertex–edge pair within ``margin``, found by a sweep over the vertices sorted
+   along the edge's long axis (insertion sorts: the order barely changes between
+   lists), except pairs closer than ``exclude`` at rest (the edges at a vertex,
+   and the separate vertices that voxels touching only at a corner put at one
+   place). A pair's distance changes by at most twice the largest displacement of
+   a surface vertex relative to their mean (:func:`surface_drift`), so the list is
+   renewed once that exceeds ``(margin - thickness) / 2``. ``thickness`` must
+   exceed how far a vertex moves toward an edge in one sub-step; the world uses
+   0.3 voxels, above the manipulator's quarter voxel per sub-step.
 
 The three are swept in turn, and the manipulator's contact after each sweep,
 until a sweep projects nothing (at most ``CONSTRAINT_PASSES`` per sub-step): one
@@ -299,6 +316,43 @@ def surface_drift(x, surface_vertices, reference):
 
 
 @njit(cache=True)
+def _restore_spin(x, v, inv_mass, group, torque):
+    """Give the vertices ``group`` (an array of ids, or a tuple) back the angular
+    momentum ``torque`` that a position projection added (``Σ m Δx × v``: see the
+    module docstring), by the rigid spin about their centre of mass that does it
+    with the least kinetic change (``Σ m |Δv|²`` least under ``Σ m Δv = 0``,
+    ``Σ m x × Δv = -torque``). Pinned vertices (``inv_mass == 0``) are left alone."""
+    if torque == 0.0:
+        return
+    mass = 0.0
+    cx = 0.0
+    cy = 0.0
+    for u in group:
+        if inv_mass[u] > 0.0:
+            m = 1.0 / inv_mass[u]
+            mass += m
+            cx += m * x[u, 0]
+            cy += m * x[u, 1]
+    if not mass > 0.0:
+        return
+    cx /= mass
+    cy /= mass
+    inertia = 0.0
+    for u in group:
+        if inv_mass[u] > 0.0:
+            rx = x[u, 0] - cx
+            ry = x[u, 1] - cy
+            inertia += (rx * rx + ry * ry) / inv_mass[u]
+    if not inertia > 0.0:  # all at one point: nothing to spin (nor was anything moved)
+        return
+    omega = -torque / inertia
+    for u in group:
+        if inv_mass[u] > 0.0:
+            v[u, 0] -= omega * (x[u, 1] - cy)
+            v[u, 1] += omega * (x[u, 0] - cx)
+
+
+@njit(cache=True)
 def resolve_self_contact(x, v, inv_mass, surface_edges, candidates, count, thickness):
     """Resolve the listed pairs closer than ``thickness`` (in list order, in place).
     Returns the number of pairs in contact."""
@@ -352,6 +406,16 @@ def resolve_self_contact(x, v, inv_mass, surface_edges, candidates, count, thick
             v[a, 1] -= wa * j * ny
             v[b, 0] -= wb * j * nx
             v[b, 1] -= wb * j * ny
+        # the angular momentum the move took: Σ m Δx × v with m Δx = λ n, -(1-t) λ n,
+        # -t λ n (a pinned vertex, inv_mass 0, is not moved)
+        torque = 0.0
+        if wp > 0.0:
+            torque += nx * v[p, 1] - ny * v[p, 0]
+        if wa > 0.0:
+            torque -= (1.0 - t) * (nx * v[a, 1] - ny * v[a, 0])
+        if wb > 0.0:
+            torque -= t * (nx * v[b, 1] - ny * v[b, 0])
+        _restore_spin(x, v, inv_mass, (p, a, b), lam * torque)
     return contacts
 
 
@@ -442,7 +506,9 @@ def _project_triangle(x, v, inv_mass, element_vertices, lo, hi, i, j, p, use_cen
     ``p >= 0``); with ``use_centre`` the triangle's third corner is the element's
     centre, the mean of its ``n`` vertices, which adds ``-(g_i + g_j)/n`` at every
     vertex. The gradient of a translation- and rotation-invariant area sums to zero
-    and has no moment, so momentum and angular momentum are unchanged."""
+    and has no moment, so the move keeps the centre of mass and the velocity change
+    keeps momentum and angular momentum; the angular momentum the move itself adds
+    (``λ Σ g × v``) is taken back by a spin of the element (:func:`_restore_spin`)."""
     n = hi - lo
     gx = 0.0
     gy = 0.0
@@ -460,6 +526,7 @@ def _project_triangle(x, v, inv_mass, element_vertices, lo, hi, i, j, p, use_cen
         return False
     lam = (floor - area) / wsum
     mu = -rate / wsum if rate < 0.0 else 0.0
+    torque = 0.0  # Σ m Δx × v / λ = Σ g × v over the vertices that move
     for m in range(lo, hi):
         u = element_vertices[m]
         dx, dy = _area_gradient(u, i, j, p, gix, giy, gjx, gjy, gpx, gpy, gx, gy)
@@ -468,6 +535,9 @@ def _project_triangle(x, v, inv_mass, element_vertices, lo, hi, i, j, p, use_cen
         x[u, 1] += w * lam * dy
         v[u, 0] += w * mu * dx
         v[u, 1] += w * mu * dy
+        if w > 0.0:
+            torque += dx * v[u, 1] - dy * v[u, 0]
+    _restore_spin(x, v, inv_mass, element_vertices[lo:hi], lam * torque)
     return True
 
 

@@ -32,8 +32,9 @@ class WorldState:
     quaternion ``(w, x, y, z)`` (the warm start); ``rest_offsets (nnz, d)`` (changed by
     plasticity); ``manipulator_position, manipulator_velocity (d,)``; ``time`` [s];
     ``tangled``: a body still relaxing with one shared rotation and without
-    self-contact (see :attr:`World.tangled`); ``touching``: whether the manipulator
-    touched the body in the last step.
+    self-contact (see :attr:`World.tangled`), and ``tangled_bodies (B,)`` which of the
+    mesh's connected bodies (``None``: every one when ``tangled``); ``touching``:
+    whether the manipulator touched the body in the last step.
     """
 
     positions: np.ndarray
@@ -45,6 +46,7 @@ class WorldState:
     time: float
     tangled: bool = False
     touching: bool = False
+    tangled_bodies: np.ndarray | None = None
 
     def copy(self) -> WorldState:
         return copy.deepcopy(self)
@@ -58,7 +60,10 @@ class StepResult:
     the step; ``contact_force (d,)``: force on the manipulator averaged over the
     control step; ``contacts``: largest number of surface edges (triangles) in contact
     in a sub-step; ``energy``: elastic energy after the step; ``kinetic_energy``;
-    ``potential_energy``: gravitational, relative to the origin.
+    ``potential_energy``: gravitational, relative to the origin;
+    ``rotation_cap_hits``: 3D element rotation solves (one per element and sub-step)
+    that hit the world's ``rotation_iterations`` cap before converging to
+    ``ROTATION_TOL`` (0 in 2D, whose rotation is closed-form, and while tangled).
     """
 
     substeps: int
@@ -69,4 +74,5 @@ class StepResult:
     energy: float
     kinetic_energy: float
     potential_energy: float
+    rotation_cap_hits: int = 0
     info: dict = field(default_factory=dict)

@@ -2,7 +2,9 @@
 
 Sub-step (``dt``) of one control step of ``T`` seconds::
 
-    ω² = max_i Σ_{e∋i} k_e / m_i            (upper bound of the stiffness spectrum)
+    ω² = max_i Σ_{e∋i} (k_e + v_ei) / m_i   (upper bound of the stiffness spectrum;
+                                             v_ei the volume energy's share,
+                                             :func:`volume_entry_stiffness`)
     γ  = damping · max_i Σ_{e∋i} s_e / m_i + table_drag
                                             (upper bound of the damping rates; s_e is
                                              the element's damping weight mass_share,
@@ -31,19 +33,79 @@ import numpy as np
 
 from .contact import manipulator_substep_bound
 
-__all__ = ["max_frequency", "max_damping_rate", "stable_dt", "substeps_for", "energy_input"]
+__all__ = ["max_frequency", "volume_entry_stiffness", "max_damping_rate", "stable_dt",
+           "substeps_for", "energy_input", "travel_bound", "DEFAULT_MAX_SUBSTEPS",
+           "TRAVEL_FRACTION", "VOLUME_STRAIN_ALLOWANCE"]
+
+# The most sub-steps one control step may take unless the world is told otherwise: a
+# default-sized body (a few hundred vertices) runs 10,000 of them in well under a
+# second, and the stability sweep's stiffest cases need ~2,500.
+DEFAULT_MAX_SUBSTEPS = 10_000
+
+# The farthest a body vertex may move in one sub-step, as a fraction of
+# min(manipulator radius, voxel size). With the manipulator's own quarter, the two
+# approach by at most three quarters of it per sub-step, so a vertex is caught
+# before it reaches the circle's (sphere's) centre and is pushed back out on the
+# side it came from; half-plane walls cannot be jumped at any speed.
+TRAVEL_FRACTION = 0.5
+
+# The volume energy's Hessian grows with the strain (unlike the rotation term's, which
+# is bounded by k_e at any strain): ∇J = cof(F) S⁻¹ q grows with F, and its (J - 1) ∇²J
+# part is 0 only at J = 1. In 2D, |uᵀ H u| <= κ (σ_max(F)² + |J - 1|) times the
+# rest-state bound (δ²J = 2 det δF): a factor 4 covers a squash to J = 0 or a
+# stretch to σ_max = 1.7 at J = 2; in 3D, with |cof F| <= σ₁σ₂ and δ²J linear in F,
+# about (σ₁σ₂)² + 3 σ₁ |J - 1|: 16 covers the same strains. Per dimension (index d).
+VOLUME_STRAIN_ALLOWANCE = (0.0, 0.0, 4.0, 16.0)
 
 
 def max_frequency(element_vertices: np.ndarray, entry_stiffness: np.ndarray,
-                  inv_mass: np.ndarray) -> float:
-    """``ω = sqrt(max_i Σ_{e∋i} k_e / m_i)`` over free vertices (Rayleigh bound: the
-    element stiffness ``k_e P_e`` has eigenvalues at most ``k_e``); ``entry_stiffness``
-    is ``k_e`` per entry of ``element_vertices``."""
+                  inv_mass: np.ndarray, entry_volume_stiffness: np.ndarray | None = None
+                  ) -> float:
+    """``ω = sqrt(max_i Σ_{e∋i} (k_e + v_ei) / m_i)`` over free vertices (Rayleigh bound:
+    the element stiffness ``k_e P_e`` has eigenvalues at most ``k_e``; the volume
+    energy's Hessian at rest is bounded per vertex by ``v_ei``, see
+    :func:`volume_entry_stiffness`, and the bound of a sum of quadratic forms is the
+    sum of the per-vertex bounds); ``entry_stiffness`` is ``k_e`` per entry of
+    ``element_vertices``, ``entry_volume_stiffness`` ``v_ei`` (``None``: no volume
+    term)."""
+    if entry_volume_stiffness is not None:
+        entry_stiffness = entry_stiffness + entry_volume_stiffness
     ksum = np.bincount(element_vertices, weights=entry_stiffness, minlength=len(inv_mass))
     free = inv_mass > 0
     if not free.any():
         return 0.0
     return float(np.sqrt(np.max(ksum[free] * inv_mass[free])))
+
+
+def volume_entry_stiffness(element_offsets: np.ndarray, rest_offsets: np.ndarray,
+                           element_stiffness: np.ndarray, volume_stiffness: float) -> np.ndarray:
+    """Per entry ``v_ei = κ_e |S⁻¹ q_i| Σ_j |S⁻¹ q_j|`` (``(nnz,)``, with ``S = Σ_j q_j q_jᵀ``
+    and ``κ_e = volume_stiffness · k_e tr S``): the volume energy's share of the
+    sub-step bound.
+
+    At rest (``F = R``, ``J = 1``) the Hessian of ``½ κ (J - 1)²`` is ``κ g gᵀ`` with
+    ``g_i = R S⁻¹ q_i`` (its ``(J - 1) ∇²J`` part vanishes), so for any displacement
+    ``u``, ``uᵀ H u = κ (Σ_i g_i·u_i)² <= κ (Σ_j |g_j|) Σ_i |g_i| |u_i|²`` (Cauchy–Schwarz
+    with the weights ``|g_i|``). Summed over the elements, ``uᵀ H u <= Σ_i w_i |u_i|²``
+    with ``w_i = Σ_{e∋i} v_ei``, so the Rayleigh quotient of ``M⁻¹ H`` is at most
+    ``max_i w_i / m_i``, like ``k_e`` for the rotation term. It is tight for a square
+    (cube): every ``|g_i|`` equal. Times :data:`VOLUME_STRAIN_ALLOWANCE` (the Hessian
+    grows with the strain). Zeros for ``volume_stiffness = 0``."""
+    q = np.asarray(rest_offsets, dtype=np.float64)
+    out = np.zeros(len(q))
+    if volume_stiffness == 0.0:
+        return out
+    offsets = np.asarray(element_offsets)
+    counts = np.diff(offsets)
+    entry_element = np.repeat(np.arange(len(counts)), counts)
+    S = np.add.reduceat(q[:, :, None] * q[:, None, :], offsets[:-1], axis=0)
+    ok = np.linalg.det(S) > 0.0
+    Si = np.linalg.inv(np.where(ok[:, None, None], S, np.eye(q.shape[1])))
+    g = np.linalg.norm(np.einsum("nab,nb->na", Si[entry_element], q), axis=1)
+    total = np.add.reduceat(g, offsets[:-1])
+    kappa = volume_stiffness * np.asarray(element_stiffness) * np.trace(S, axis1=1, axis2=2)
+    out = np.where(ok[entry_element], (kappa * total)[entry_element] * g, 0.0)
+    return VOLUME_STRAIN_ALLOWANCE[q.shape[1]] * out
 
 
 def max_damping_rate(element_vertices: np.ndarray, entry_mass_share: np.ndarray,
@@ -82,6 +144,14 @@ def substeps_for(T: float, dt_max: float) -> tuple[int, float]:
     """``(substeps, dt)`` for a control step of ``T`` seconds."""
     n = max(1, math.ceil(T / dt_max - 1e-9)) if math.isfinite(dt_max) else 1
     return n, T / n
+
+
+def travel_bound(voxel_size: float, manipulator) -> float:
+    """The farthest a body vertex may move in one sub-step: ``TRAVEL_FRACTION`` of
+    ``min(radius, voxel_size)`` (of ``voxel_size`` without a manipulator)."""
+    if manipulator is None:
+        return TRAVEL_FRACTION * voxel_size
+    return TRAVEL_FRACTION * min(manipulator.radius, voxel_size)
 
 
 def energy_input(mass_total: float, gravity_norm: float, extent: float,

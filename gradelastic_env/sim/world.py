@@ -28,17 +28,25 @@ from . import checks
 from .advance import advance, advance_parallel
 from .base import WorldBase
 from .contact import element_sides, surface_triangles
-from .elastic import element_energy, rest_determinants, shared_rotation
+from .elastic import element_energy, rest_determinants
 from .mesh import Mesh
 from .self_contact import gate_energies, opposite_entries
 from .settings import HalfPlane, Manipulator, Plasticity
 from .state import SimulationDiverged, StepResult, WorldState
-from .stepping import max_damping_rate, max_frequency, stable_dt
+from .stepping import (
+    DEFAULT_MAX_SUBSTEPS,
+    max_damping_rate,
+    max_frequency,
+    stable_dt,
+    travel_bound,
+    volume_entry_stiffness,
+)
 from .tangled import (
     SHARED_ROTATION_ITERATIONS,
-    is_tangled,
     manipulator_within_reach,
-    may_untangle,
+    shared_rotations,
+    tangled_bodies,
+    untangled_bodies,
 )
 
 __all__ = [
@@ -50,15 +58,27 @@ __all__ = [
     "Manipulator",
     "SimulationDiverged",
     "ROTATION_TOL",
+    "ROTATION_ITERATIONS",
 ]
 
 
-# Rotation extraction (3D): a sub-step iterates at most ``rotation_iterations`` times
-# from its warm start and stops once the update angle is below ROTATION_TOL radians.
-# A measured energy (end of a control step, elastic_energy()) refines the same warm
-# start by the same iterations, so it costs one element pass, not a full convergence;
-# its error is second order in the remaining angle.
+# Rotation extraction (3D): each element's rotation is iterated from its warm start
+# until the update angle is below ROTATION_TOL radians, at most
+# ``rotation_iterations`` (ROTATION_ITERATIONS by default) times; the solves that hit
+# that cap unconverged are counted (StepResult.rotation_cap_hits). A rotation that is
+# off by δ leaves each element a torque ~ k_e Σ|q|² δ, which is what drifts the
+# angular momentum: at 1e-10 the free 3D ball of the conservation test keeps L to
+# ~1e-11 relative over 100 control steps (4 fixed iterations of Müller's step: 3e-2).
+# The iteration takes Newton steps (elastic.extract_rotation_3d_converged): from a
+# warm start it converges in one to three, so the cap costs nothing until it is
+# needed; at 32 the accuracy benchmark's 3D compression (single voxels squeezed to
+# 40%) never hits it in 150,000 solves (at 8: once). Far from its optimum (a body
+# squashed to a fifth of its height against a volume energy) an element's Newton
+# matrix may not be positive definite, and it takes Müller's slower steps there:
+# the cap of 128 leaves room for those. A measured energy (end of a
+# control step, elastic_energy()) refines the same warm start the same way.
 ROTATION_TOL = 1e-10
+ROTATION_ITERATIONS = 128
 
 # Self-contact (2D), in voxels: surface vertices keep SELF_CONTACT_THICKNESS from
 # the surface edges they face; the candidate list holds the pairs within
@@ -88,14 +108,18 @@ class World(WorldBase):
             ``μ g`` [length/s²]; ``table_drag``: linear drag rate [1/s]. Both act on
             each vertex (they do damp rigid motion: that is what a table does).
         damping: rate [1/s] at which non-rigid vertex motion is damped per element.
-        volume_blend: ``[0, 1)``, how much of the element's volume-keeping linear fit
-            is blended into its goal positions (0: off; the paper's §2.6 blend, not
-            a Poisson ratio).
+        volume_stiffness: ``>= 0`` (0: off), the stiffness of each element's volume
+            energy ``½ κ_e (det F_e - 1)²`` relative to its shape stiffness:
+            ``κ_e = volume_stiffness · k_e Σ_i |q_i|²`` (``volume_stiffness · E ·
+            V_e`` for the mesh's material stiffness), ``F_e`` the element's linear
+            fit. An energy (reported, in the sub-step bound), not a Poisson ratio.
         plasticity: :class:`Plasticity` or ``None`` (elastic).
         control_dt: default length [s] of :meth:`step`.
         safety_factor: ``(0, 1]``, fraction of the stability limit used.
-        rotation_iterations: 3D rotation-extraction iterations per sub-step (warm
-            started; stops earlier once converged).
+        rotation_iterations: the cap on the 3D rotation-extraction iterations per
+            element and sub-step (warm started; each stops once converged to
+            ``ROTATION_TOL``); the solves that hit it are counted in
+            :attr:`rotation_cap_hits`.
         manipulator: :class:`Manipulator` or ``None``.
         parallel: use the ``prange`` kernels (``NUMBA_NUM_THREADS`` sets the threads).
         self_contact: keep the body from passing through itself: no element pressed
@@ -107,6 +131,15 @@ class World(WorldBase):
             get inside the body.
         energy_blowup: divergence when the elastic energy exceeds this factor times
             the energy scale of the step (see :meth:`energy_limit`).
+        max_substeps: the most sub-steps one control step may take (an integer >=
+            1). A world whose stability bound needs more for ``control_dt`` refuses
+            at construction (``ValueError`` naming what drives the count), and
+            :meth:`step` refuses a longer ``control_dt`` the same way, instead of
+            running for minutes. Within a step the count also grows with the body's
+            speed, so that no vertex moves more than half of ``min(manipulator
+            radius, voxel)`` per sub-step (:data:`~gradelastic_env.sim.stepping.TRAVEL_FRACTION`:
+            a fast body cannot pass through the circle); a body too fast for even
+            ``max_substeps`` is a divergence (:class:`SimulationDiverged`, rolled back).
     """
 
     def __init__(
@@ -120,15 +153,16 @@ class World(WorldBase):
         table_friction: float = 0.0,
         table_drag: float = 0.0,
         damping: float = 0.0,
-        volume_blend: float = 0.0,
+        volume_stiffness: float = 0.0,
         plasticity: Plasticity | None = None,
         control_dt: float = 1.0 / 30.0,
         safety_factor: float = 0.5,
-        rotation_iterations: int = 4,
+        rotation_iterations: int = ROTATION_ITERATIONS,
         manipulator: Manipulator | None = None,
         parallel: bool = False,
         energy_blowup: float = 1e3,
         self_contact: bool | None = None,
+        max_substeps: int = DEFAULT_MAX_SUBSTEPS,
     ):
         self._init_surroundings(
             mesh, gravity=gravity, floor=floor, floor_friction=floor_friction, walls=walls,
@@ -136,11 +170,12 @@ class World(WorldBase):
             control_dt=control_dt, safety_factor=safety_factor, manipulator=manipulator,
             energy_blowup=energy_blowup)
         d = self.dim
-        self.volume_blend = checks.in_range("volume_blend", volume_blend, 0.0, 1.0, high_open=True)
+        self.volume_stiffness = checks.non_negative("volume_stiffness", volume_stiffness)
         if plasticity is not None and not isinstance(plasticity, Plasticity):
             raise checks.ParameterError("plasticity", "a Plasticity or None", plasticity)
         self.plasticity = plasticity
         self.rotation_iterations = checks.integer("rotation_iterations", rotation_iterations, 1)
+        self.max_substeps = checks.integer("max_substeps", max_substeps, 1)
         self.parallel = checks.boolean("parallel", parallel)
         self_contact = checks.boolean("self_contact", self_contact, allow_none=True)
         if self_contact is None:
@@ -152,11 +187,37 @@ class World(WorldBase):
         self._pack_mesh(mesh)
         self._allocate()
         self.reset()
-        self._omega = max_frequency(self._verts, self._k[mesh.entry_element], self._inv_mass)
+        self._omega = max_frequency(self._verts, self._k[mesh.entry_element], self._inv_mass,
+                                    volume_entry_stiffness(self._offsets, self._q0, self._k,
+                                                           self.volume_stiffness))
         self._damping_rate = max_damping_rate(self._verts, self._mass_share[mesh.entry_element],
                                               self._inv_mass)
         self.dt_max = stable_dt(self._omega, self.damping * self._damping_rate + self.table_drag,
                                 self.safety_factor, self.manipulator, mesh.voxel_size)
+        self._travel = travel_bound(mesh.voxel_size, self.manipulator)
+        self._check_substeps(*self.substeps_for(self.control_dt))
+
+    def _check_substeps(self, n: int, dt: float) -> None:
+        """Refuse a control step that needs more than ``max_substeps`` sub-steps,
+        naming what sets the sub-step: the stiffest element for its mass (the
+        material's stiffness and density, the voxel size) or the manipulator's speed."""
+        if n <= self.max_substeps:
+            return
+        h = self.mesh.voxel_size
+        gamma = self.damping * self._damping_rate + self.table_drag
+        dt_material = stable_dt(self._omega, gamma, self.safety_factor, None, h)
+        dt_manipulator = stable_dt(0.0, 0.0, 1.0, self.manipulator, h)  # inf without one
+        if dt_manipulator < dt_material:
+            driver = (f"the manipulator's max_speed={self.manipulator.max_speed:g} (a quarter "
+                      f"of min(radius, voxel) per sub-step: {dt_manipulator:.3g} s)")
+        else:
+            driver = (f"the stiffest element for its mass (stiffness, density and voxel size "
+                      f"{h:.3g}: {dt_material:.3g} s)")
+        raise ValueError(
+            f"control_dt={dt * n:.4g} s needs {n} sub-steps, above max_substeps="
+            f"{self.max_substeps}; the sub-step is set by {driver}. Lower the stiffness or "
+            "control_dt, raise the density or the voxel size, slow the manipulator, or "
+            "allow more with max_substeps")
 
     # --- construction ----------------------------------------------------------------
 
@@ -183,11 +244,19 @@ class World(WorldBase):
         self._mass_share = mesh.density * np.asarray(mesh.element_volume) / counts
         self._q0 = np.array(mesh.element_rest_offsets, dtype=np.float64)
         self._rest_det = rest_determinants(self._offsets, self._q0)
+        # every element collapsed to its centre: ½ k_e Σ|q|², and (J = 0) the volume
+        # energy ½ κ_e = ½ volume_stiffness k_e Σ|q|²
         self._collapse_energy = float(
             0.5 * np.sum(self._k[mesh.entry_element] * np.sum(self._q0**2, axis=1)))
+        if self.volume_stiffness > 0.0:
+            self._collapse_energy *= 1.0 + self.volume_stiffness
         self._extent = float(np.linalg.norm(np.ptp(np.asarray(mesh.rest_positions), axis=0)))
         self._extent += mesh.voxel_size
         self._rest = np.ascontiguousarray(mesh.rest_positions, dtype=np.float64)
+        self._element_body = np.ascontiguousarray(mesh.element_body, dtype=np.int64)
+        self._vertex_body = np.ascontiguousarray(mesh.vertex_body, dtype=np.int64)
+        # each body's first element: the warm start of its shared rotation
+        self._body_first = np.unique(self._element_body, return_index=True)[1].astype(np.int64)
         # self-contact: the surface and the element pairs it checks (empty when off)
         if self.self_contact:
             self._sc_edges = np.ascontiguousarray(mesh.surface_edges, dtype=np.int64)
@@ -218,6 +287,10 @@ class World(WorldBase):
         self._entry_force = np.zeros((nnz, d))
         self._elem_energy = np.zeros(E)
         self._rot_scratch = np.empty((E, self._rot_width))
+        # per element: 3D rotation solves of the last step that hit the iteration cap
+        self._rot_cap_hits = np.zeros(E, dtype=np.int64)
+        # their total over the last step (see StepResult.rotation_cap_hits)
+        self.rotation_cap_hits = 0
         self._force_step = np.zeros(d)
         self._force_sum = np.zeros(d)
         n_s = len(self._sc_verts)
@@ -226,6 +299,10 @@ class World(WorldBase):
         self._sc_ref = np.zeros((n_s, 2))
         self._sc_cand = np.zeros((4 * n_s + 16, 2), dtype=np.int64)
         self._sc_status = np.zeros(4, dtype=np.int64)  # valid, count, overflows, tangled
+        # tangled states, per connected body (gradelastic_env.sim.tangled)
+        n_bodies = int(self._element_body.max()) + 1
+        self._body_tangled = np.zeros(n_bodies, dtype=np.int64)
+        self._rot_acc = np.zeros((n_bodies, 9))
         self._touching = False  # the manipulator touched the body in the last step
         self._backup: WorldState | None = None
         # (elastic, kinetic, vmax) of the current state, as the last step's kernel
@@ -237,7 +314,8 @@ class World(WorldBase):
         self._state = (self._x, self._v, self._rot, self._q)
         self._body = (self._offsets, self._verts, self._q0, self._k, self._mass_share,
                       self._rest_det, self._vinc_offsets, self._vinc, self._inv_mass, self._mass)
-        self._work = (self._entry_force, self._elem_energy, self._rot_scratch)
+        self._work = (self._entry_force, self._elem_energy, self._rot_scratch,
+                      self._rot_cap_hits)
 
     def _manipulator_bundle(self) -> tuple:
         m = self.manipulator
@@ -254,7 +332,7 @@ class World(WorldBase):
 
     def _material(self, dt: float) -> tuple:
         p = self.plasticity
-        return (self.damping, self.volume_blend, p is not None,
+        return (self.damping, self.volume_stiffness, p is not None,
                 0.0 if p is None else float(p.yield_strain),
                 0.0 if p is None else float(p.creep) * dt,
                 1.0 if p is None else float(p.cap),
@@ -284,6 +362,7 @@ class World(WorldBase):
         self.time = 0.0
         self._summary = None
         self._sc_status[:] = 0
+        self._body_tangled[:] = 0
         self._touching = False
         self._sync_backup_rest_offsets()
 
@@ -306,6 +385,7 @@ class World(WorldBase):
             time=float(self.time),
             tangled=bool(self._sc_status[_TANGLED]),
             touching=self._touching,
+            tangled_bodies=self._body_tangled.astype(bool),
         )
 
     def set_state(self, state: WorldState) -> None:
@@ -332,7 +412,7 @@ class World(WorldBase):
         self.time = float(state.time)
         self._summary = None
         self._sc_status[:2] = 0
-        self._sc_status[_TANGLED] = bool(state.tangled)
+        self._set_tangled_bodies(state)
         self._touching = bool(state.touching)
         if state is not self._backup:
             self._sync_backup_rest_offsets()
@@ -353,6 +433,7 @@ class World(WorldBase):
         np.copyto(b.manipulator_velocity, self._mvel)
         b.time = self.time
         b.tangled = bool(self._sc_status[_TANGLED])
+        b.tangled_bodies = self._body_tangled.astype(bool)
         b.touching = self._touching
 
     @property
@@ -375,85 +456,133 @@ class World(WorldBase):
         self._place(positions, velocities)
         self._summary = None
         self._sc_status[:2] = 0
+        self._body_tangled[:] = 0
         self._sc_status[_TANGLED] = 0
-        if self._is_tangled():
-            self._tangle()
+        self._tangle(self._tangled_now())
 
     # --- tangled states (gradelastic_env.sim.tangled) ----------------------------------
 
     @property
     def tangled(self) -> bool:
-        """Whether the body is relaxing from a tangled state: a state set from outside
-        (:meth:`set_positions`), or left by the manipulator when it stops touching
-        the body, with an element inside out or collapsed to below
-        ``TANGLED_VOLUME_FLOOR`` of its rest area (volume) (2D with self-contact:
-        or a fan triangle below its floor). Each element fitting its
-        own rotation, such a start can settle in a local minimum of the model's
-        energy that is not the rest shape (a coarse 3D ball twisted end to end); so
-        until no element is below the floor and each element's own rotation is
+        """Whether a body of the mesh is relaxing from a tangled state (which ones:
+        :attr:`tangled_bodies`): a state set from outside (:meth:`set_positions`), or
+        left by the manipulator when it stops touching a body, with an element of
+        that body inside out or collapsed to below ``TANGLED_VOLUME_FLOOR`` of its
+        rest area (volume) (2D with self-contact: or a fan triangle below its floor).
+        Each element fitting its own rotation, such a start can settle in a local
+        minimum of the model's energy that is not the rest shape; so until no
+        element of the body is below the floor and each element's own rotation is
         within ``TANGLED_ANGLE`` of it, or until the body has come to rest (kinetic
         energy below ``TANGLED_SETTLED`` times the elastic: a body its surroundings
         hold deformed), and only while the manipulator is out of reach (the shared
         rotation is a way back to the rest shape for a body left alone, not a model
         of contact: a step in which the manipulator may touch the body untangles it
-        first), every element has the one rotation that minimises the
-        body's energy (:func:`gradelastic_env.sim.elastic.shared_rotation`: momentum and
-        angular momentum are kept, and a free body's only resting state is the rest
-        shape), the linear-fit blend and plastic creep are off, and so is the
-        self-contact, since the body must pass through itself to recover."""
+        first), every element of the body has the one rotation that minimises the
+        body's energy (:func:`gradelastic_env.sim.tangled.shared_rotations`: each
+        body's momentum and angular momentum are kept, and a free body's only resting
+        state is the rest shape; the other bodies keep their own rotations). While
+        any body is tangled, plastic creep and the self-contact are off for the
+        whole mesh (the body must pass through itself to recover); the volume term,
+        an energy, stays on."""
         return bool(self._sc_status[_TANGLED])
 
-    def _is_tangled(self) -> bool:
-        return is_tangled(self._x, self._offsets, self._verts, self._q, self.self_contact,
-                          self._sc_pair_offsets, self._sc_pair_entries)
+    @property
+    def tangled_bodies(self) -> np.ndarray:
+        """Per connected body (``mesh.element_body``), whether it is :attr:`tangled`."""
+        return self._body_tangled.astype(bool)
 
-    def _tangle(self) -> None:
-        """Enter the tangled state (see :attr:`tangled`)."""
+    def _set_tangled_bodies(self, state: WorldState) -> None:
+        flags = getattr(state, "tangled_bodies", None)
+        if not state.tangled:
+            self._body_tangled[:] = 0
+        elif flags is None:  # a state of a world that kept one flag: every body
+            self._body_tangled[:] = 1
+        else:
+            flags = np.asarray(flags, dtype=bool)
+            if flags.shape != self._body_tangled.shape:
+                raise ValueError(f"state.tangled_bodies must have shape "
+                                 f"{self._body_tangled.shape}, got {flags.shape}")
+            self._body_tangled[:] = flags
+        self._sc_status[_TANGLED] = int(self._body_tangled.any())
+
+    def _tangled_now(self) -> np.ndarray:
+        """The bodies whose current state is tangled (a mask)."""
+        out = np.zeros(len(self._body_tangled), dtype=np.int64)
+        tangled_bodies(self._x, self._offsets, self._verts, self._q, self._element_body,
+                       self.self_contact, self._sc_pair_offsets, self._sc_pair_entries, out)
+        return out != 0
+
+    def _shared_rotations(self, rot: np.ndarray) -> None:
+        shared_rotations(self._x, self._offsets, self._verts, self._q, self._k, rot,
+                         self._element_body, self._body_tangled, self._body_first,
+                         SHARED_ROTATION_ITERATIONS, ROTATION_TOL, self.rotation_iterations,
+                         self._rot_acc)
+
+    def _tangle(self, bodies: np.ndarray) -> None:
+        """The ``bodies`` (a mask) enter the tangled state (see :attr:`tangled`)."""
+        if not bodies.any():
+            return
+        self._body_tangled[bodies] = 1
         self._sc_status[_TANGLED] = 1
-        shared_rotation(self._x, self._offsets, self._verts, self._q, self._k, self._rot,
-                        SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
+        self._shared_rotations(self._rot)
         self._summary = None  # the energy changes model: measure it again
 
-    def _untangle(self) -> None:
-        self._sc_status[_TANGLED] = 0
+    def _untangle(self, bodies: np.ndarray) -> None:
+        """The ``bodies`` (a mask) leave the tangled state."""
+        if not (bodies & (self._body_tangled != 0)).any():
+            return
+        self._body_tangled[bodies] = 0
+        self._sc_status[_TANGLED] = int(self._body_tangled.any())
         self._sc_status[_VALID] = 0  # a new self-contact candidate list
         self._summary = None  # the energy changes model: measure it again
 
-    def _after_step_tangled(self, elastic: float, kinetic: float, touching: bool) -> None:
-        """Untangle a relaxing body once it may (see :attr:`tangled`), or tangle a
-        body the manipulator has just let go of in a tangled state (a kinematic
+    def _after_step_tangled(self, touching: bool) -> None:
+        """Untangle each relaxing body once it may (see :attr:`tangled`), and tangle
+        the bodies the manipulator has just let go of in a tangled state (a kinematic
         circle pinning a soft body against a wall squeezes it through itself)."""
         if self._sc_status[_TANGLED]:
-            if may_untangle(elastic, kinetic, self._x, self._offsets, self._verts, self._q,
-                            self._rot, ROTATION_TOL, self.self_contact,
-                            self._sc_pair_offsets, self._sc_pair_entries):
-                self._untangle()
-        elif self._touching and not touching and self._is_tangled():
-            self._tangle()
+            n_b = len(self._body_tangled)
+            elastic = np.bincount(self._element_body, weights=self._elem_energy, minlength=n_b)
+            kinetic = np.bincount(self._vertex_body, minlength=n_b,
+                                  weights=0.5 * self._mass * np.einsum("ij,ij->i", self._v, self._v))
+            self._untangle(untangled_bodies(
+                elastic, kinetic, self._x, self._offsets, self._verts, self._q, self._rot,
+                self._element_body, self._body_tangled, ROTATION_TOL, self.self_contact,
+                self._sc_pair_offsets, self._sc_pair_entries))
+        if self._touching and not touching:
+            self._tangle(self._tangled_now() & (self._body_tangled == 0))
 
-    def _manipulator_within_reach(self, T: float) -> bool:
+    def _bodies_within_reach(self, T: float) -> np.ndarray:
+        """The tangled bodies the manipulator can touch within ``T`` seconds (a mask)."""
+        reach = np.zeros(len(self._body_tangled), dtype=bool)
         m = self.manipulator
-        return m is not None and manipulator_within_reach(
-            self._x, self._center, m.radius, m.max_speed, T, self.mesh.voxel_size)
+        if m is None:
+            return reach
+        for b in np.flatnonzero(self._body_tangled):
+            reach[b] = manipulator_within_reach(self._x[self._vertex_body == b], self._center,
+                                                m.radius, m.max_speed, T, self.mesh.voxel_size)
+        return reach
 
     # --- energies --------------------------------------------------------------------
 
     def elastic_energy(self) -> float:
-        """``Σ_e k_e/2 Σ_i |x_i - g_i|²`` now (does not change the state); while
+        """``Σ_e k_e/2 Σ_i |x_i - g_i|²`` (plus the volume energy ``Σ_e ½ κ_e (J_e - 1)²``
+        with ``volume_stiffness > 0``) now (does not change the state); while
         :attr:`tangled`, with the shared rotation."""
         if self._sc_status[_TANGLED]:
             rot = self._rot.copy()
-            shared_rotation(self._x, self._offsets, self._verts, self._q, self._k, rot,
-                            SHARED_ROTATION_ITERATIONS, ROTATION_TOL)
+            self._shared_rotations(rot)
             return float(element_energy(self._x, self._offsets, self._verts, self._q,
                                         self._k, rot, self._rot_scratch, 0, ROTATION_TOL,
-                                        True))
+                                        True, self.volume_stiffness))
         return float(element_energy(self._x, self._offsets, self._verts, self._q, self._k,
                                     self._rot, self._rot_scratch,
-                                    self.rotation_iterations, ROTATION_TOL))
+                                    self.rotation_iterations, ROTATION_TOL, False,
+                                    self.volume_stiffness))
 
-    def _step_limit(self, T: float) -> tuple[float, float]:
-        """``(limit, budget)`` of the energy guard for a step of ``T`` seconds.
+    def _step_limit(self, T: float) -> tuple[float, float, float]:
+        """``(limit, budget, vmax)`` of the energy guard for a step of ``T`` seconds,
+        with the fastest vertex's speed at the start.
 
         :meth:`energy_limit` is relative to the energy at the start of this step, so
         on its own it lets a slow blow-up (x10 per step, say) raise its own limit step
@@ -470,47 +599,73 @@ class World(WorldBase):
         budget = (scale if summary is None
                   else min(self._budget + self._energy_input(T, vmax0, False), scale))
         finite = math.isfinite(e0 + k0)
-        return (self.energy_blowup * budget if finite else -1.0), budget
+        return (self.energy_blowup * budget if finite else -1.0), budget, vmax0
 
     # --- stepping --------------------------------------------------------------------
 
     def step(self, control_dt: float | None = None) -> StepResult:
         """Advance by ``control_dt`` seconds (default ``self.control_dt``).
 
-        Raises :class:`SimulationDiverged` (state rolled back) on a non-finite value
-        or an energy blow-up.
+        The step runs at least :meth:`substeps_for` sub-steps, more when the body is
+        fast: no vertex may move more than the travel bound (half of
+        ``min(manipulator radius, voxel)``) in one sub-step, planned from the speed at
+        the start and redone from the start of the step with more sub-steps if a
+        vertex got faster during it. Raises ``ValueError`` (nothing changed) if
+        ``control_dt`` needs more than ``max_substeps`` by the stability bound, and
+        :class:`SimulationDiverged` (state rolled back) on a non-finite value, an
+        energy blow-up, or a body too fast for ``max_substeps``.
         """
         n_sub, dt = self.substeps_for(control_dt)
+        self._check_substeps(n_sub, dt)
         T = n_sub * dt
-        if self._sc_status[_TANGLED] and self._manipulator_within_reach(T):
-            self._untangle()  # the shared rotation is no model of contact
+        if self._sc_status[_TANGLED]:  # the shared rotation is no model of contact
+            self._untangle(self._bodies_within_reach(T))
         self._keep_backup()
-        limit, budget = self._step_limit(T)
+        limit, budget, vmax0 = self._step_limit(T)
         self._summary = None
-        material = self._material(dt)
+        n_sub = min(self.max_substeps, max(n_sub, self._substeps_to_travel(T, vmax0)))
         while True:
+            dt = T / n_sub
             self._force_sum.fill(0.0)
-            args = (n_sub, dt, limit, self._state, self._body, material, self._surroundings(),
-                    self._manipulator_bundle(), self._self_contact_bundle(), self._work)
+            self._rot_cap_hits.fill(0)
+            args = (n_sub, dt, limit, self._state, self._body, self._material(dt),
+                    self._surroundings(), self._manipulator_bundle(),
+                    self._self_contact_bundle(), self._work,
+                    (self._element_body, self._body_tangled, self._body_first, self._rot_acc))
             if self.parallel:
                 out = advance_parallel(*args, get_num_threads())
             else:
                 out = advance(*args)
-            if not self._sc_status[_OVERFLOW]:
-                break
-            # A self-contact candidate list overflowed, so pairs went unchecked: room
-            # for twice as many and the step again from its start (the same result as
-            # a world that had the room from the start).
-            self._sc_cand = np.zeros((2 * len(self._sc_cand), 2), dtype=np.int64)
-            self.set_state(self._backup)
-            self._sc_status[_OVERFLOW] = 0
-        done, energy, contacts, end_energy, finite, kinetic, potential, vmax = out
+            if self._sc_status[_OVERFLOW]:
+                # A self-contact candidate list overflowed, so pairs went unchecked: room
+                # for twice as many and the step again from its start (the same result
+                # as a world that had the room from the start).
+                self._sc_cand = np.zeros((2 * len(self._sc_cand), 2), dtype=np.int64)
+                self.set_state(self._backup)
+                self._sc_status[_OVERFLOW] = 0
+                continue
+            fastest = out[8]
+            if out[0] == n_sub and fastest * dt > self._travel:
+                # a vertex got faster than the sub-step allows: the step again with
+                # enough sub-steps for that speed (or a divergence at the cap)
+                self.set_state(self._backup)
+                if n_sub >= self.max_substeps:
+                    raise SimulationDiverged(
+                        f"a vertex moved {fastest * dt / self.mesh.voxel_size:.3g} voxels in one "
+                        f"sub-step at max_substeps={self.max_substeps} (speed {fastest:.3g}); "
+                        "the state before this control step was restored",
+                        substep=n_sub, reason="body too fast for max_substeps")
+                n_sub = min(self.max_substeps, max(n_sub + 1, self._substeps_to_travel(T, fastest)))
+                continue
+            break
+        done, energy, contacts, end_energy, finite, kinetic, potential, vmax, fastest = out
         self._check_diverged(limit, n_sub, dt, done, energy, end_energy, finite)
+        self.rotation_cap_hits = int(self._rot_cap_hits.sum())
         self.time += T
         self._summary = (end_energy, kinetic, vmax)
         self._budget = budget
         touching = contacts > 0
-        self._after_step_tangled(end_energy, kinetic, touching)
+        self._after_step_tangled(touching)
         self._touching = touching
         return StepResult(
             substeps=n_sub,
@@ -521,7 +676,14 @@ class World(WorldBase):
             energy=end_energy,
             kinetic_energy=kinetic,
             potential_energy=potential if self.gravity is not None else 0.0,
+            rotation_cap_hits=self.rotation_cap_hits,
         )
+
+    def _substeps_to_travel(self, T: float, speed: float) -> int:
+        """Sub-steps that keep a vertex at ``speed`` within the travel bound."""
+        if not (speed * T > self._travel and math.isfinite(speed)):
+            return 1  # a non-finite speed is the divergence checks' to report
+        return math.ceil(1.05 * speed * T / self._travel)  # 5% for the speed-up ahead
 
     def _check_diverged(self, limit, n_sub, dt, done, energy, end_energy, finite) -> None:
         """Roll back and raise :class:`SimulationDiverged` if the step failed."""

@@ -7,9 +7,10 @@ body_diameter: 0.4       # world size of the voxel grid's longest side
 stiffness: 4.0           # material value E (energy per unit area per strain^2)
 density: 1.0             # mass per unit area
 damping: 2.0             # rate [1/s] of the damping of non-rigid motion
-volume_blend: 0.0        # blend of the volume-keeping linear fit into the goals, [0, 1)
+volume_stiffness: 0.0    # stiffness of each element's volume energy, relative to its shape stiffness, >= 0 (0: off)
 table_friction: 1.0      # Coulomb deceleration of the table, mu * g [length/s^2]
 control_dt: 0.05         # seconds per env step
+max_substeps: 10000      # most sub-steps per env step (a stiffer or faster scene refuses)
 manipulator_radius: 0.06
 manipulator_speed: 0.5   # largest speed of the circle [length/s]
 manipulator_friction: 0.3

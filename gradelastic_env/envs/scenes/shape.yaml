@@ -6,9 +6,10 @@ body_diameter: 0.4
 stiffness: 20.0     # firm clay: a press squeezes the whole body (at 4 the circle cuts through it)
 density: 1.0
 damping: 4.0
-volume_blend: 0.0
+volume_stiffness: 0.0
 table_friction: 1.0
 control_dt: 0.05
+max_substeps: 10000      # most sub-steps per env step (a stiffer or faster scene refuses)
 manipulator_radius: 0.12  # a broad pusher (0.6 x the body radius) spreads the press
 manipulator_speed: 0.5
 manipulator_friction: 0.3
