@@ -223,7 +223,7 @@ def test_rotation_cap_hits_are_counted_and_reported():
 @pytest.mark.parametrize("dim", [2, 3])
 def test_energy_decays_with_damping_but_rigid_motion_survives(dim):
     rng = np.random.default_rng(2)
-    w = World(ball(dim), damping=5.0, control_dt=0.05, rotation_iterations=20)
+    w = World(ball(dim), damping=5.0, control_dt=0.05)
     x = w.positions + 0.15 * rng.normal(size=w.positions.shape)
     c = x.mean(axis=0)
     spin = np.zeros(3)
@@ -243,7 +243,9 @@ def test_energy_decays_with_damping_but_rigid_motion_survives(dim):
     assert w.elastic_energy() < 1e-2 * e0
     # damping is internal and spares rigid motion: momentum and spin are kept
     np.testing.assert_allclose(momentum(w), p0, atol=1e-9 * np.abs(p0).max())
-    np.testing.assert_allclose(angular_momentum(w), L0, rtol=0.02, atol=1e-6)
+    # (to round-off in 2D; in 3D the rotations are converged to 1e-10 rad: ~4e-11)
+    spin_tol = 1e-12 if dim == 2 else 1e-9
+    np.testing.assert_allclose(angular_momentum(w), L0, rtol=0, atol=spin_tol * np.abs(L0).max())
 
 
 # ----------------------------------------------------------------------------------
@@ -404,15 +406,8 @@ def test_sphere_holds_the_body_in_3d():
     assert f[2] == pytest.approx(-mesh.vertex_mass.sum() * g, rel=0.03)
 
 
-def test_plastic_body_keeps_a_dent_and_its_area():
-    mesh = ball(2, size=12, stiffness=300.0)
-    w = World(mesh, damping=3.0, control_dt=0.02,
-              plasticity=Plasticity(yield_strain=0.02, creep=30.0, cap=0.5),
-              walls=[HalfPlane((-1.0, 0.0), -13.0, friction=0.3)],
-              manipulator=Manipulator(radius=2.0, position=(-2.5, 6.0), max_speed=10.0))
-    area0 = loop_signed_area(mesh.rest_positions, mesh.surface_loops()[0])
-    # a press 3.5 voxels deep; a deeper one squeezes the body flat against the wall,
-    # past the plastic cap, where the kept second moment no longer keeps the area
+def _press(w):
+    """A press 3.5 voxels deep, a retreat, a rest."""
     w.manipulator_velocity = (10.0, 0.0)
     for _ in range(20):
         w.step()
@@ -422,13 +417,29 @@ def test_plastic_body_keeps_a_dent_and_its_area():
     w.manipulator_velocity = (0.0, 0.0)
     for _ in range(50):
         w.step()
+
+
+def test_plastic_body_keeps_a_dent_and_its_area():
+    mesh = ball(2, size=12, stiffness=300.0)
+    surroundings = dict(walls=[HalfPlane((-1.0, 0.0), -13.0, friction=0.3)],
+                        manipulator=Manipulator(radius=2.0, position=(-2.5, 6.0), max_speed=10.0))
+    w = World(mesh, damping=3.0, control_dt=0.02,
+              plasticity=Plasticity(yield_strain=0.02, creep=30.0, cap=0.5), **surroundings)
+    area0 = loop_signed_area(mesh.rest_positions, mesh.surface_loops()[0])
+    # a deeper press squeezes the body flat against the wall, past the plastic cap,
+    # where the kept second moment no longer keeps the area
+    _press(w)
     assert rigid_residual(w) > 0.02  # a permanent dent
     assert w.elastic_energy() < 0.05 * w._collapse_energy  # and at rest in it
     area = loop_signed_area(w.positions, mesh.surface_loops()[0])
     assert area == pytest.approx(area0, rel=0.05)
-    # elastic: the same push leaves no dent
-    e = World(mesh, damping=3.0, control_dt=0.02)
-    assert rigid_residual(e) == 0.0
+    assert np.abs(np.asarray(w.rest_offsets) - mesh.element_rest_offsets).max() > 0.1
+    # elastic: the same press leaves the rest shape as it was (the body rings
+    # between the circle and the wall, but nothing creeps)
+    e = World(mesh, damping=3.0, control_dt=0.02, **surroundings)
+    _press(e)
+    assert rigid_residual(e) > 0.0
+    np.testing.assert_array_equal(e.rest_offsets, mesh.element_rest_offsets)
 
 
 # ----------------------------------------------------------------------------------
