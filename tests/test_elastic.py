@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from gradelastic_env.sim import elastic as el
-from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.contact import surface_triangles
+from gradelastic_env.sim.mesh import build_mesh, loop_signed_area
 from gradelastic_env.sim.voxels import make_shape
 
 # ----------------------------------------------------------------------------------
@@ -641,3 +642,65 @@ def test_squash_and_release_never_gains_energy(dim, vol):
     # The volume term is torque-free; the rotation term is only where its 3D rotation
     # solve converged (a solve that hits the iteration cap leaves Σ p × R q ≠ 0).
     assert spin < (1e-12 if hits == 0 else 1e-6)
+
+
+# --- plastic flow keeps the rest area / volume ---------------------------------------
+
+
+def rest_measures(mesh, q):
+    """Each element's rest area (2D: the polygon of its offsets, in the element's
+    counter-clockwise vertex order) or volume (3D: ``V_e det F`` of the linear fit
+    ``F = (Σ q q0ᵀ)(Σ q0 q0ᵀ)⁻¹``), and the largest residual of that fit, in NumPy."""
+    off, q0 = mesh.element_offsets, mesh.element_rest_offsets
+    out, resid = np.empty(mesh.n_elements), 0.0
+    for e in range(mesh.n_elements):
+        qe, q0e = q[off[e]:off[e + 1]], q0[off[e]:off[e + 1]]
+        F = (qe.T @ q0e) @ np.linalg.inv(q0e.T @ q0e)
+        resid = max(resid, np.abs(qe - q0e @ F.T).max())
+        if mesh.dim == 2:
+            nxt = np.roll(qe, -1, axis=0)
+            out[e] = 0.5 * np.sum(qe[:, 0] * nxt[:, 1] - nxt[:, 0] * qe[:, 1])
+        else:
+            out[e] = mesh.element_volume[e] * np.linalg.det(F)
+    return out, resid
+
+
+def body_measure(mesh, x):
+    """The deformed body's area (its surface loops) or volume (its surface quads)."""
+    if mesh.dim == 2:
+        return sum(loop_signed_area(x, loop) for loop in mesh.surface_loops())
+    t = surface_triangles(mesh.surface_faces)
+    return np.einsum("ij,ij->i", x[t[:, 0]], np.cross(x[t[:, 1]], x[t[:, 2]])).sum() / 6.0
+
+
+def test_plastic_flow_past_the_cap_keeps_the_rest_area_and_volume(mesh):
+    # A heavy non-affine squeeze held while the body creeps: the top half flattened to
+    # a fifth of its height and widened by 60%, far past the cap. Each element's rest
+    # shape stays a linear image of the original (so its area/volume is one number,
+    # whatever measure) and keeps that area/volume: the body's total is the voxels'.
+    # (The old creep toward the full Rᵀ p, keeping det Σ q qᵀ, lost 0.12% of the area
+    # in 2D and 1.3% of the volume in 3D here.)
+    kern = Kern(mesh)
+    x = np.array(mesh.rest_positions)
+    c = np.median(x[:, 1])
+    x[:, 1] = np.where(x[:, 1] > c, c + 0.2 * (x[:, 1] - c), x[:, 1])
+    x[:, 0] *= 1.0 + 0.6 * (x[:, 1] > c)
+    for _ in range(100):
+        kern.forces(x, plastic=True, yield_strain=0.02, creep_dt=0.5, cap=0.5)
+    assert np.abs(kern.q - kern.q0).max() > 0.5 * mesh.voxel_size  # it did flow
+    measure, resid = rest_measures(mesh, kern.q)
+    assert resid < 1e-12 * mesh.voxel_size  # affine rest shapes
+    np.testing.assert_allclose(measure, mesh.element_volume, rtol=1e-10)
+    voxels = mesh.voxels.sum() * mesh.voxel_size**mesh.dim
+    assert measure.sum() == pytest.approx(voxels, rel=1e-12)
+    # released (plastic off) and settled under a plain drag of our own: the body's
+    # own area/volume is that of its rest shapes, to the strain they leave it in
+    v = np.zeros_like(x)
+    m, k = np.asarray(mesh.vertex_mass), np.asarray(mesh.element_stiffness)
+    rate = np.sqrt(k.max() / m.min())
+    dt = 0.05 / rate
+    for _ in range(6000):
+        kern.step(x, v, dt)
+        v *= 1.0 - 0.5 * rate * dt
+    assert np.abs(v).max() < 1e-2 * rate * mesh.voxel_size  # at rest
+    assert body_measure(mesh, x) == pytest.approx(voxels, rel=0.05)

@@ -425,14 +425,23 @@ def test_plastic_body_keeps_a_dent_and_its_area():
                         manipulator=Manipulator(radius=2.0, position=(-2.5, 6.0), max_speed=10.0))
     w = World(mesh, damping=3.0, control_dt=0.02,
               plasticity=Plasticity(yield_strain=0.02, creep=30.0, cap=0.5), **surroundings)
-    area0 = loop_signed_area(mesh.rest_positions, mesh.surface_loops()[0])
-    # a deeper press squeezes the body flat against the wall, past the plastic cap,
-    # where the kept second moment no longer keeps the area
+    loop = mesh.surface_loops()[0]
+    area0 = loop_signed_area(mesh.rest_positions, loop)
     _press(w)
     assert rigid_residual(w) > 0.02  # a permanent dent
-    assert w.elastic_energy() < 0.05 * w._collapse_energy  # and at rest in it
-    area = loop_signed_area(w.positions, mesh.surface_loops()[0])
-    assert area == pytest.approx(area0, rel=0.05)
+    # The press squeezed the (compressible) body to ~0.82 of its area; released, it
+    # breathes for seconds: its area is measured once that has died down, averaged
+    # over the last 4 s. Clay keeps its volume: plastic creep keeps every element's
+    # rest area, so the body at rest has its rest area (reached: 0.1-0.3%; creep
+    # toward the non-affine R^T p, which kept only det sum q q^T, left it 5.6% small).
+    areas = []
+    for i in range(950):
+        w.step()
+        if i >= 750:
+            areas.append(loop_signed_area(w.positions, loop))
+    assert w.elastic_energy() < 2e-3 * w._collapse_energy  # at rest in the dent
+    assert rigid_residual(w) > 0.02
+    assert np.mean(areas) == pytest.approx(area0, rel=0.01)
     assert np.abs(np.asarray(w.rest_offsets) - mesh.element_rest_offsets).max() > 0.1
     # elastic: the same press leaves the rest shape as it was (the body rings
     # between the circle and the wall, but nothing creeps)

@@ -287,10 +287,10 @@ def volume_fit_2d(a00, a01, a10, a11, s00, s01, s11):
 
 
 @njit(cache=True, fastmath=_CONTRACT)
-def volume_fit_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, s11, s12,
-                  s22):
-    """``(ok, J, g00, g01, ..., g22)`` of a 3D element (as :func:`volume_fit_2d`)."""
-    c00 = s11 * s22 - s12 * s12  # cofactors of the symmetric S
+def _inverse_sym3(s00, s01, s02, s11, s12, s22):
+    """``(ok, i00, i01, i02, i11, i12, i22)``: the inverse of a symmetric 3x3 matrix by
+    its cofactors; ``ok`` False (and the identity) unless its determinant is > 0."""
+    c00 = s11 * s22 - s12 * s12
     c01 = s02 * s12 - s01 * s22
     c02 = s01 * s12 - s02 * s11
     c11 = s00 * s22 - s02 * s02
@@ -298,18 +298,31 @@ def volume_fit_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, s1
     c22 = s00 * s11 - s01 * s01
     sdet = s00 * c00 + s01 * c01 + s02 * c02
     if not sdet > 0.0:
-        return False, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return False, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0
     inv = 1.0 / sdet
-    i00, i01, i02, i11, i12, i22 = c00 * inv, c01 * inv, c02 * inv, c11 * inv, c12 * inv, c22 * inv
-    f00 = a00 * i00 + a01 * i01 + a02 * i02  # F = A S⁻¹
-    f01 = a00 * i01 + a01 * i11 + a02 * i12
-    f02 = a00 * i02 + a01 * i12 + a02 * i22
-    f10 = a10 * i00 + a11 * i01 + a12 * i02
-    f11 = a10 * i01 + a11 * i11 + a12 * i12
-    f12 = a10 * i02 + a11 * i12 + a12 * i22
-    f20 = a20 * i00 + a21 * i01 + a22 * i02
-    f21 = a20 * i01 + a21 * i11 + a22 * i12
-    f22 = a20 * i02 + a21 * i12 + a22 * i22
+    return True, c00 * inv, c01 * inv, c02 * inv, c11 * inv, c12 * inv, c22 * inv
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def _times_sym3(a00, a01, a02, a10, a11, a12, a20, a21, a22, i00, i01, i02, i11, i12, i22):
+    """The 3x3 product ``A I`` with ``I`` symmetric (scalars in and out)."""
+    return (a00 * i00 + a01 * i01 + a02 * i02, a00 * i01 + a01 * i11 + a02 * i12,
+            a00 * i02 + a01 * i12 + a02 * i22,
+            a10 * i00 + a11 * i01 + a12 * i02, a10 * i01 + a11 * i11 + a12 * i12,
+            a10 * i02 + a11 * i12 + a12 * i22,
+            a20 * i00 + a21 * i01 + a22 * i02, a20 * i01 + a21 * i11 + a22 * i12,
+            a20 * i02 + a21 * i12 + a22 * i22)
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def volume_fit_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, s11, s12,
+                  s22):
+    """``(ok, J, g00, g01, ..., g22)`` of a 3D element (as :func:`volume_fit_2d`)."""
+    ok, i00, i01, i02, i11, i12, i22 = _inverse_sym3(s00, s01, s02, s11, s12, s22)
+    if not ok:
+        return False, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    f00, f01, f02, f10, f11, f12, f20, f21, f22 = _times_sym3(  # F = A S⁻¹
+        a00, a01, a02, a10, a11, a12, a20, a21, a22, i00, i01, i02, i11, i12, i22)
     k00 = f11 * f22 - f12 * f21  # cof(F) = ∂ det F / ∂F
     k01 = f12 * f20 - f10 * f22
     k02 = f10 * f21 - f11 * f20
@@ -340,6 +353,87 @@ def volume_fit_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, s1
 # calls a range function once per chunk of elements, so the serial and parallel
 # paths run the very same code and agree bit for bit.
 # ----------------------------------------------------------------------------------
+
+
+# ----------------------------------------------------------------------------------
+# Plastic creep (DESIGN.md §2: the rest shape creeps, keeping its area/volume)
+#
+# The rest offsets creep toward the *affine part* of the unrotated shape Rᵀ p: its
+# least-squares linear fit in q, G = Rᵀ A S⁻¹ (min_G Σ |Rᵀ p_i - G q_i|²), symmetrised
+# (its antisymmetric part is a rotation of the rest shape, which changes no energy
+# but would count against the cap). The creep q ← ((1 - α) I + α H) q, H = sym G, is a
+# linear map, and so are the cap (q0 + s (q - q0)) and the rescale after it: q stays
+# B q0 for one matrix B per element, so its area/volume is det B · V_e, the same as
+# det(Σ q qᵀ / Σ q0 q0ᵀ)^½, the polygon's and the linear fit's, and holding
+# det Σ q qᵀ at its rest value keeps the rest area/volume exactly at any strain.
+# Creeping the full Rᵀ p (non-affine) instead made det Σ q qᵀ stop measuring the
+# area: a disk squeezed flat lost a fifth of it; keeping the polygon area of such
+# non-affine shapes instead left them unfit for their neighbours (the body settled
+# 13% larger than its rest area). The helpers take and return scalars only.
+# ----------------------------------------------------------------------------------
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def affine_creep_2d(a00, a01, a10, a11, s00, s01, s11, cs, sn, alpha):
+    """``(ok, m00, m01, m11)``: the symmetric creep map ``M = (1 - α) I + α H`` of a 2D
+    element, ``H = sym(Rᵀ A S⁻¹)`` with ``R = [[cs, -sn], [sn, cs]]``; ``ok`` False
+    (no creep) for a degenerate rest shape (``det S <= 0``) or a map that would flatten
+    or invert it (``M`` not positive definite)."""
+    sdet = s00 * s11 - s01 * s01
+    if not sdet > 0.0:
+        return False, 1.0, 0.0, 1.0
+    inv = 1.0 / sdet
+    i00 = s11 * inv  # S⁻¹
+    i01 = -s01 * inv
+    i11 = s00 * inv
+    b00 = cs * a00 + sn * a10  # Rᵀ A
+    b01 = cs * a01 + sn * a11
+    b10 = cs * a10 - sn * a00
+    b11 = cs * a11 - sn * a01
+    h00 = b00 * i00 + b01 * i01  # sym(Rᵀ A S⁻¹)
+    h11 = b10 * i01 + b11 * i11
+    h01 = 0.5 * (b00 * i01 + b01 * i11 + b10 * i00 + b11 * i01)
+    beta = 1.0 - alpha
+    m00 = beta + alpha * h00
+    m11 = beta + alpha * h11
+    m01 = alpha * h01
+    if not (m00 > 0.0 and m00 * m11 - m01 * m01 > 0.0):  # M positive definite
+        return False, 1.0, 0.0, 1.0
+    return True, m00, m01, m11
+
+
+@njit(cache=True, fastmath=_CONTRACT)
+def affine_creep_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, s11, s12,
+                    s22, r00, r01, r02, r10, r11, r12, r20, r21, r22, alpha):
+    """``(ok, m00, m01, m02, m11, m12, m22)``: the symmetric creep map of a 3D element
+    (as :func:`affine_creep_2d`, ``R = [[r00, r01, r02], ...]``; ``ok`` False also
+    for ``det S <= 0`` or ``M`` not positive definite)."""
+    ok, i00, i01, i02, i11, i12, i22 = _inverse_sym3(s00, s01, s02, s11, s12, s22)
+    if not ok:
+        return False, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0
+    b00 = r00 * a00 + r10 * a10 + r20 * a20  # Rᵀ A
+    b01 = r00 * a01 + r10 * a11 + r20 * a21
+    b02 = r00 * a02 + r10 * a12 + r20 * a22
+    b10 = r01 * a00 + r11 * a10 + r21 * a20
+    b11 = r01 * a01 + r11 * a11 + r21 * a21
+    b12 = r01 * a02 + r11 * a12 + r21 * a22
+    b20 = r02 * a00 + r12 * a10 + r22 * a20
+    b21 = r02 * a01 + r12 * a11 + r22 * a21
+    b22 = r02 * a02 + r12 * a12 + r22 * a22
+    g00, g01, g02, g10, g11, g12, g20, g21, g22 = _times_sym3(  # G = Rᵀ A S⁻¹
+        b00, b01, b02, b10, b11, b12, b20, b21, b22, i00, i01, i02, i11, i12, i22)
+    beta = 1.0 - alpha
+    m00 = beta + alpha * g00
+    m11 = beta + alpha * g11
+    m22 = beta + alpha * g22
+    m01 = 0.5 * alpha * (g01 + g10)
+    m02 = 0.5 * alpha * (g02 + g20)
+    m12 = 0.5 * alpha * (g12 + g21)
+    det = (m00 * (m11 * m22 - m12 * m12) - m01 * (m01 * m22 - m12 * m02)
+           + m02 * (m01 * m12 - m11 * m02))
+    if not (m00 > 0.0 and m00 * m11 - m01 * m01 > 0.0 and det > 0.0):  # M pos. definite
+        return False, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0
+    return True, m00, m01, m02, m11, m12, m22
 
 
 @njit(cache=True, fastmath=_CONTRACT)
@@ -487,12 +581,22 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
                 alpha = creep_dt * (1.0 - yield_strain / strain)
                 if alpha > 1.0:
                     alpha = 1.0
+                # Creep toward the affine part of Rᵀ p (see affine_creep_2d: q stays a
+                # linear image of q0, whose area det Σ q qᵀ measures exactly). A is of
+                # the q the creep starts from (nothing has changed q since).
+                s00 = s01 = s11 = 0.0
                 for j in range(o0, o1):
-                    i = verts[j]
-                    px = x[i, 0] - cx
-                    py = x[i, 1] - cy
-                    q[j, 0] += alpha * (cs * px + sn * py - q[j, 0])
-                    q[j, 1] += alpha * (-sn * px + cs * py - q[j, 1])
+                    s00 += q[j, 0] * q[j, 0]
+                    s01 += q[j, 0] * q[j, 1]
+                    s11 += q[j, 1] * q[j, 1]
+                ok, m00, m01, m11 = affine_creep_2d(a00, a01, a10, a11, s00, s01, s11, cs,
+                                                    sn, alpha)
+                if ok:
+                    for j in range(o0, o1):
+                        q0j = q[j, 0]
+                        q1j = q[j, 1]
+                        q[j, 0] = m00 * q0j + m01 * q1j
+                        q[j, 1] = m01 * q0j + m11 * q1j
                 # Cap: sqrt(Σ|q - q0|² / Σ|q0|²) <= cap (the change is scaled back onto
                 # the cap). Volume: q scaled so det Σ q qᵀ equals the rest value, which
                 # keeps the rest area exactly for an affine creep. Σ q stays zero.
@@ -686,15 +790,26 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
                 alpha = creep_dt * (1.0 - yield_strain / strain)
                 if alpha > 1.0:
                     alpha = 1.0
+                # affine creep (affine_creep_3d), then cap and rest volume, as in 2D
+                s00 = s01 = s02 = s11 = s12 = s22 = 0.0
                 for j in range(o0, o1):
-                    i = verts[j]
-                    px = x[i, 0] - cx
-                    py = x[i, 1] - cy
-                    pz = x[i, 2] - cz
-                    q[j, 0] += alpha * (r00 * px + r10 * py + r20 * pz - q[j, 0])
-                    q[j, 1] += alpha * (r01 * px + r11 * py + r21 * pz - q[j, 1])
-                    q[j, 2] += alpha * (r02 * px + r12 * py + r22 * pz - q[j, 2])
-                # cap and rest volume, as in 2D
+                    s00 += q[j, 0] * q[j, 0]
+                    s01 += q[j, 0] * q[j, 1]
+                    s02 += q[j, 0] * q[j, 2]
+                    s11 += q[j, 1] * q[j, 1]
+                    s12 += q[j, 1] * q[j, 2]
+                    s22 += q[j, 2] * q[j, 2]
+                ok, h00, h01, h02, h11, h12, h22 = affine_creep_3d(
+                    a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, s11, s12,
+                    s22, r00, r01, r02, r10, r11, r12, r20, r21, r22, alpha)
+                if ok:
+                    for j in range(o0, o1):
+                        q0j = q[j, 0]
+                        q1j = q[j, 1]
+                        q2j = q[j, 2]
+                        q[j, 0] = h00 * q0j + h01 * q1j + h02 * q2j
+                        q[j, 1] = h01 * q0j + h11 * q1j + h12 * q2j
+                        q[j, 2] = h02 * q0j + h12 * q1j + h22 * q2j
                 dev = 0.0
                 ref = 0.0
                 for j in range(o0, o1):
