@@ -244,7 +244,8 @@ def test_force_is_minus_energy_gradient(mesh, vol):
             xm[i, a] -= h
             grad = (kern.forces(xp, volume_stiffness=vol)[1]
                     - kern.forces(xm, volume_stiffness=vol)[1]) / (2 * h)
-            assert -grad == pytest.approx(f[i, a], abs=1e-6 * np.abs(f).max())
+            # reached: 2e-9 of the largest force (truncation and round-off at h)
+            assert -grad == pytest.approx(f[i, a], abs=1e-8 * np.abs(f).max())
 
 
 def test_2d_closed_form_matches_svd_reference_and_is_proper():
@@ -310,7 +311,7 @@ def test_3d_iteration_reports_convergence_and_counts_cap_hits():
     *q, ok = el.extract_rotation_3d_converged(*A.ravel(), 1.0, 0.0, 0.0, 0.0, 500, 1e-12)
     assert ok
     np.testing.assert_allclose(np.array(el.quat_to_matrix(*q)).reshape(3, 3), ref_rotation(A),
-                               atol=1e-11)
+                               atol=1e-13)  # reached: 1.4e-14
     assert el.extract_rotation_3d(*A.ravel(), 1.0, 0.0, 0.0, 0.0, 500, 1e-12) == tuple(q)
     # the element pass counts, per element, the solves that hit the cap
     mesh = MESHES[3]()
@@ -410,13 +411,13 @@ def test_volume_energy_spares_volume_preserving_strain_and_charges_volume_change
     stretch[0], stretch[1] = 1.25, 1 / 1.25  # area/volume-preserving: J = 1
     f0, e0 = kern.forces(x0 * stretch)
     f5, e5 = kern.forces(x0 * stretch, volume_stiffness=5.0)
-    np.testing.assert_allclose(f5, f0, rtol=0, atol=1e-12 * np.abs(f0).max())
-    assert e5 == pytest.approx(e0, rel=1e-12)
+    np.testing.assert_allclose(f5, f0, rtol=0, atol=1e-13 * np.abs(f0).max())  # 2e-14
+    assert e5 == pytest.approx(e0, rel=1e-13)
     squash = np.ones(dim)
     squash[1] = 0.7  # J = 0.7: ½ κ (J - 1)² more, and a force that opens it
     f0, e0 = kern.forces(x0 * squash)
     f5, e5 = kern.forces(x0 * squash, volume_stiffness=5.0)
-    assert e5 - e0 == pytest.approx(0.5 * kappa * 0.3**2, rel=1e-12)
+    assert e5 - e0 == pytest.approx(0.5 * kappa * 0.3**2, rel=1e-13)  # reached: 2e-15
     p = (x0 * squash)[mesh.element_vertices] - (x0 * squash).mean(axis=0)
     assert np.sum((f5 - f0)[:, 1] * p[:, 1]) > 0  # pushes the squashed axis outward
     # a flat element (J = 0) and an inverted one are pushed back with a finite force

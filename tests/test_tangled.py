@@ -323,8 +323,8 @@ def test_a_tangled_body_relaxes_alone_and_leaves_the_others_untouched():
     scale = float(np.sum(mesh.vertex_mass)) * 4.0 * 1.0  # mass x size x speed scale
     for _ in range(111):
         w.step()
-        assert abs(_spin(w, B)) < 1e-12 * scale
-        np.testing.assert_allclose(w.positions[B], x[B], atol=1e-12)  # B stays put
-    assert abs(_spin(w, A)) < 1e-12 * scale
+        assert abs(_spin(w, B)) < 1e-15 * scale  # reached: 2e-17
+        np.testing.assert_allclose(w.positions[B], x[B], atol=1e-14)  # B stays put (2e-16)
+    assert abs(_spin(w, A)) < 1e-15 * scale
     assert not w.tangled  # A has relaxed out of it and is on its own again
     assert min_volume_ratio(w) > 0.1

@@ -182,12 +182,13 @@ def test_momentum_conserved_and_energy_bounded_without_damping(dim):
         r = w.step()
         assert r.rotation_cap_hits == 0 == w.rotation_cap_hits
         energies.append(total_energy(w))
-    # reached over these 100 steps: 4e-14 relative
+    # reached over these 100 steps: 4e-13 (2D) and 6e-14 (3D) relative
     np.testing.assert_allclose(momentum(w), p0, atol=1e-12 * np.abs(p0).max())
     # symplectic Euler with zero torque per element keeps L exactly in 2D (closed-form
-    # angle); in 3D the rotations converged to ROTATION_TOL leave a residual torque
-    # that drifts L by 2e-8 relative here (4 fixed iterations, the old default: 3e-2)
-    tol = 1e-9 if dim == 2 else 1e-7
+    # angle: reached 3e-12 relative here); in 3D the rotations converged to
+    # ROTATION_TOL leave a residual torque that drifts L by 9e-12 (4 fixed
+    # iterations, the old default: 3e-2)
+    tol = 1e-11 if dim == 2 else 1e-10
     np.testing.assert_allclose(angular_momentum(w), L0, atol=tol * np.abs(L0).max())
     # symplectic Euler's measured energy oscillates by O(dt·ω) at the stiffest modes
     # (excited by the random start) but neither grows nor decays
@@ -243,8 +244,9 @@ def test_energy_decays_with_damping_but_rigid_motion_survives(dim):
     assert w.elastic_energy() < 1e-2 * e0
     # damping is internal and spares rigid motion: momentum and spin are kept
     np.testing.assert_allclose(momentum(w), p0, atol=1e-9 * np.abs(p0).max())
-    # (to round-off in 2D; in 3D the rotations are converged to 1e-10 rad: ~4e-11)
-    spin_tol = 1e-12 if dim == 2 else 1e-9
+    # (to round-off in 2D, 1.4e-14; in 3D the rotations are converged to 1e-10 rad:
+    # 4.4e-11)
+    spin_tol = 1e-13 if dim == 2 else 2e-10
     np.testing.assert_allclose(angular_momentum(w), L0, rtol=0, atol=spin_tol * np.abs(L0).max())
 
 
