@@ -120,9 +120,11 @@ def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
                         max_iter, tol):
     """Rotational part of a 3x3 ``A`` (Müller et al. 2016), warm-started from ``q``.
 
-    Iterates ``ω = Σ_j (R e_j × A e_j) / (|Σ_j R e_j · A e_j| + ε)``,
-    ``R ← exp(ω) R`` on the unit quaternion ``(qw, qx, qy, qz)`` for at most
-    ``max_iter`` steps, stopping once ``|ω| < tol`` (radians). The fixed point is
+    Iterates ``R ← exp(ω) R`` on the unit quaternion ``(qw, qx, qy, qz)`` for at most
+    ``max_iter`` steps, stopping once ``|ω| < tol`` (radians): Newton steps on
+    ``tr(Rᵀ A)``, or Müller's ``ω = Σ_j (R e_j × A e_j) / (|Σ_j R e_j · A e_j| + ε)``
+    where Newton's matrix is not positive definite (see
+    :func:`extract_rotation_3d_converged`). The fixed point is
     ``Σ_j R e_j × A e_j = 0`` — the paper's condition (2) — and the result is always a
     proper rotation, also for ``det A <= 0``. Returns the new quaternion (see
     :func:`extract_rotation_3d_converged` for whether it met ``tol``).

@@ -192,8 +192,12 @@ class World(WorldBase):
                                                            self.volume_stiffness))
         self._damping_rate = max_damping_rate(self._verts, self._mass_share[mesh.entry_element],
                                               self._inv_mass)
-        self.dt_max = stable_dt(self._omega, self.damping * self._damping_rate + self.table_drag,
-                                self.safety_factor, self.manipulator, mesh.voxel_size)
+        gamma = self.damping * self._damping_rate + self.table_drag
+        # the material's own bound, and with the manipulator's no-tunnelling bound
+        self._dt_material = stable_dt(self._omega, gamma, self.safety_factor, None,
+                                      mesh.voxel_size)
+        self.dt_max = stable_dt(self._omega, gamma, self.safety_factor, self.manipulator,
+                                mesh.voxel_size)
         self._travel = travel_bound(mesh.voxel_size, self.manipulator)
         self._check_substeps(*self.substeps_for(self.control_dt))
 
@@ -204,8 +208,7 @@ class World(WorldBase):
         if n <= self.max_substeps:
             return
         h = self.mesh.voxel_size
-        gamma = self.damping * self._damping_rate + self.table_drag
-        dt_material = stable_dt(self._omega, gamma, self.safety_factor, None, h)
+        dt_material = self._dt_material
         dt_manipulator = stable_dt(0.0, 0.0, 1.0, self.manipulator, h)  # inf without one
         if dt_manipulator < dt_material:
             driver = (f"the manipulator's max_speed={self.manipulator.max_speed:g} (a quarter "
@@ -316,6 +319,7 @@ class World(WorldBase):
                       self._rest_det, self._vinc_offsets, self._vinc, self._inv_mass, self._mass)
         self._work = (self._entry_force, self._elem_energy, self._rot_scratch,
                       self._rot_cap_hits)
+        self._tangles = (self._element_body, self._body_tangled, self._body_first, self._rot_acc)
 
     def _manipulator_bundle(self) -> tuple:
         m = self.manipulator
@@ -630,8 +634,7 @@ class World(WorldBase):
             self._rot_cap_hits.fill(0)
             args = (n_sub, dt, limit, self._state, self._body, self._material(dt),
                     self._surroundings(), self._manipulator_bundle(),
-                    self._self_contact_bundle(), self._work,
-                    (self._element_body, self._body_tangled, self._body_first, self._rot_acc))
+                    self._self_contact_bundle(), self._work, self._tangles)
             if self.parallel:
                 out = advance_parallel(*args, get_num_threads())
             else:
