@@ -60,7 +60,7 @@ from .numba_cache import tie_cache_to_callees
 from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
 from .tangled import SHARED_ROTATION_ITERATIONS, shared_rotations
 
-__all__ = ["advance", "advance_parallel"]
+__all__ = ["advance", "advance_parallel", "advance_batch"]
 
 
 @njit(cache=True)
@@ -270,9 +270,56 @@ def advance_parallel(n_sub, dt, energy_limit, state, body, material, surrounding
     return _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work)
 
 
+@njit(cache=True, parallel=True)
+def advance_batch(n_sub, dt, energy_limit, active, state, body, material, surroundings,
+                  manipulator, self_contact, work, tangles, out):
+    """:func:`advance` for every copy ``c`` of a batch with ``active[c]``, the copies
+    spread over the threads (``prange``): one call steps them all.
+
+    The bundles are the module's, with a leading copy axis on every array that a
+    world owns (``x (N, V, d)``, ``center (N, d)``, the self-contact lists, the work
+    arrays, ``body_tangled (N, B)``, ...) and the mesh's constant arrays shared;
+    ``n_sub, dt, energy_limit (N,)`` are per copy and ``material``'s creep entry is
+    the creep *rate* (multiplied by each copy's ``dt`` here, as the world does).
+    Copy ``c``'s :func:`advance` sees exactly the arrays and numbers a single world
+    in its state would pass, so it returns the same bits; its 9 results go to
+    ``out[c]`` (as float64). Copies write only their own rows: race-free."""
+    x, v, rot, q = state
+    damping, volume_stiffness, plastic, yield_strain, creep_rate, cap, max_iter, tol = material
+    has_manip, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum = (
+        manipulator)
+    (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order, keys,
+     reference, candidates, status, thickness, margin, exclude) = self_contact
+    entry_force, elem_energy, rot_scratch, cap_hits = work
+    element_body, body_tangled, body_first, rotation_sums = tangles
+    for c in prange(x.shape[0]):
+        if not active[c]:
+            continue
+        r = advance(
+            n_sub[c], dt[c], energy_limit[c], (x[c], v[c], rot[c], q[c]), body,
+            (damping, volume_stiffness, plastic, yield_strain, creep_rate * dt[c], cap,
+             max_iter, tol),
+            surroundings,
+            (has_manip, center[c], mvel[c], radius, friction, sides, n_surface, near[c],
+             force_step[c], force_sum[c]),
+            (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order[c],
+             keys[c], reference[c], candidates[c], status[c], thickness, margin, exclude),
+            (entry_force[c], elem_energy[c], rot_scratch[c], cap_hits[c]),
+            (element_body, body_tangled[c], body_first, rotation_sums[c]))
+        out[c, 0] = r[0]
+        out[c, 1] = r[1]
+        out[c, 2] = r[2]
+        out[c, 3] = r[3]
+        out[c, 4] = r[4]
+        out[c, 5] = r[5]
+        out[c, 6] = r[6]
+        out[c, 7] = r[7]
+        out[c, 8] = r[8]
+
+
 # Every kernel here calls the other modules' kernels (directly or through the
 # pieces above), so every one is keyed on their sources too.
 for _kernel in (_mode, _share_rotation, _elements, _vertices, _end_energy, _manipulator_contact,
-                _contacts, _max_speed, _summary, advance, advance_parallel):
+                _contacts, _max_speed, _summary, advance, advance_parallel, advance_batch):
     tie_cache_to_callees(_kernel, _elastic_module, _contact_module, _self_contact_module,
                          _tangled_module)

@@ -13,7 +13,7 @@ import numpy as np
 from . import checks
 from .mesh import Mesh
 from .settings import HalfPlane, Manipulator, half_planes
-from .stepping import energy_input, substeps_for
+from .stepping import cap_speeds, energy_input, substeps_for
 
 __all__ = ["WorldBase"]
 
@@ -127,10 +127,7 @@ class WorldBase:
         if self.manipulator is None:
             raise ValueError("manipulator_velocity needs a manipulator (manipulator=None)")
         vel = checks.vector("manipulator_velocity", value, self.dim)
-        speed = float(np.linalg.norm(vel))
-        vmax = self.manipulator.max_speed
-        if speed > vmax:
-            vel *= vmax / speed if speed > 0 else 0.0
+        cap_speeds(vel[None], float(self.manipulator.max_speed))  # as a batch does per copy
         self._mvel[:] = vel
 
     # --- energies --------------------------------------------------------------------

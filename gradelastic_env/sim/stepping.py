@@ -30,11 +30,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .contact import manipulator_substep_bound
 
 __all__ = ["max_frequency", "volume_entry_stiffness", "max_damping_rate", "stable_dt",
-           "substeps_for", "energy_input", "travel_bound", "DEFAULT_MAX_SUBSTEPS",
+           "substeps_for", "energy_input", "guard_limit", "substeps_to_travel",
+           "cap_speeds", "travel_bound", "DEFAULT_MAX_SUBSTEPS",
            "TRAVEL_FRACTION", "VOLUME_STRAIN_ALLOWANCE"]
 
 # The most sub-steps one control step may take unless the world is told otherwise: a
@@ -163,7 +165,49 @@ def energy_input(mass_total: float, gravity_norm: float, extent: float,
     ``extent``. ``body_kinetic=False``: ``v_max`` is the manipulator's speed only (for
     the accumulated budget, which must not grow with the body's own speed: that would
     let a blow-up raise its own limit)."""
-    v = max(vmax, manipulator_speed)
+    v = np.maximum(vmax, manipulator_speed)  # elementwise: vmax may be one per copy
     vk = v if body_kinetic else manipulator_speed
     g = gravity_norm
-    return mass_total * (0.5 * vk**2 + g * (extent + v * T + 0.5 * g * T * T))
+    return mass_total * (0.5 * vk * vk + g * (extent + v * T + 0.5 * g * T * T))
+
+
+def guard_limit(energy_blowup: float, collapse_energy: float, e0, k0, input_now, input_budget,
+                budget, fresh):
+    """``(limit, budget)`` of the energy guard for one control step (see the module),
+    from the elastic and kinetic energy at its start ``e0, k0``, what gravity and the
+    manipulator can add (:func:`energy_input`: ``input_now`` with the body's own
+    speed, ``input_budget`` without it), the budget so far and ``fresh`` (the state was
+    set from outside: the budget starts anew). Scalars or one value per copy of a
+    batch, elementwise; a non-finite start gives the limit -1 (the kernel stops)."""
+    scale = e0 + k0 + collapse_energy + input_now
+    budget = np.where(fresh, scale, np.minimum(budget + input_budget, scale))
+    limit = np.where(np.isfinite(e0 + k0), energy_blowup * budget, -1.0)
+    return limit, budget
+
+
+def substeps_to_travel(T: float, speed, travel: float):
+    """Sub-steps that keep a vertex at ``speed`` within ``travel`` per sub-step over
+    ``T`` seconds (1 when it already is, or when the speed is not finite: that is
+    the divergence checks' to report); 5% more for the speed-up ahead. Scalar or one
+    per copy, elementwise."""
+    speed = np.asarray(speed, dtype=np.float64)
+    moving = (speed * T > travel) & np.isfinite(speed)
+    n = np.ceil(1.05 * np.where(moving, speed, 0.0) * T / travel)
+    return np.where(moving, n, 1.0).astype(np.int64)
+
+
+@njit(cache=True)
+def cap_speeds(velocities, max_speed):
+    """Scale each row of ``velocities (n, d)`` whose length exceeds ``max_speed`` down
+    to it, in place (the manipulator's commanded velocity: the sub-step was derived
+    from that speed). A loop, so a batch of copies and a single world get the same
+    bits."""
+    for i in range(velocities.shape[0]):
+        s = 0.0
+        for a in range(velocities.shape[1]):
+            s += velocities[i, a] * velocities[i, a]
+        speed = math.sqrt(s)
+        if speed > max_speed:
+            f = max_speed / speed
+            for a in range(velocities.shape[1]):
+                velocities[i, a] *= f

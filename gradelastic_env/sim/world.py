@@ -35,9 +35,11 @@ from .settings import HalfPlane, Manipulator, Plasticity
 from .state import SimulationDiverged, StepResult, WorldState
 from .stepping import (
     DEFAULT_MAX_SUBSTEPS,
+    guard_limit,
     max_damping_rate,
     max_frequency,
     stable_dt,
+    substeps_to_travel,
     travel_bound,
     volume_entry_stiffness,
 )
@@ -92,6 +94,10 @@ SELF_CONTACT_EXCLUDE = 0.5
 # The status array of the self-contact kernels: list valid, candidate count,
 # overflows, tangled (the flag of gradelastic_env.sim.tangled rides along).
 _VALID, _COUNT, _OVERFLOW, _TANGLED = 0, 1, 2, 3
+
+# The step's bookkeeping of a world (see World._allocate): index of each value.
+_CLOCK = {"time": 0, "elastic": 1, "kinetic": 2, "vmax": 3, "budget": 4}
+_FLAGS = {"summary": 0, "touching": 1, "cap_hits": 2}
 
 
 class World(WorldBase):
@@ -236,7 +242,6 @@ class World(WorldBase):
         else:
             self._surface = np.zeros((0, d), dtype=np.int64)
             self._n_surface = 0
-        self._near = np.zeros_like(self._surface)  # the sides within the circle's reach
         self._offsets = np.ascontiguousarray(mesh.element_offsets, dtype=np.int64)
         self._verts = np.ascontiguousarray(mesh.element_vertices, dtype=np.int64)
         self._vinc_offsets = np.ascontiguousarray(mesh.vertex_incidence_offsets, dtype=np.int64)
@@ -277,40 +282,50 @@ class World(WorldBase):
         self._sc_margin = SELF_CONTACT_MARGIN * h
         self._sc_exclude = SELF_CONTACT_EXCLUDE * h
 
-    def _allocate(self) -> None:
+    def _allocate(self, storage=None) -> None:
         """State and workspaces, allocated once, and the kernel's bundles over them
-        (those that hold only arrays and constants; the others are built per step)."""
+        (those that hold only arrays and constants; the others are built per step).
+
+        ``storage(name, shape, dtype)`` gives each array that is this world's own
+        (default: a new zeroed array); a :class:`~gradelastic_env.sim.batch.WorldBatch`
+        passes rows of its stacked arrays, so that one kernel call steps every copy.
+        The step's bookkeeping (time, the measured summary, the energy budget, the
+        touching flag, the rotation cap hits) lives in two small arrays for the same
+        reason (:attr:`time` and the properties below read them)."""
         mesh, d = self.mesh, self.dim
         E, nnz = mesh.n_elements, len(self._verts)
+        new = storage or (lambda name, shape, dtype=np.float64: np.zeros(shape, dtype))
         self._rot_width = 1 if d == 2 else 4
-        self._x = np.empty((mesh.n_vertices, d))
-        self._v = np.empty((mesh.n_vertices, d))
-        self._rot = np.empty((E, self._rot_width))
-        self._q = np.empty((nnz, d))
-        self._entry_force = np.zeros((nnz, d))
-        self._elem_energy = np.zeros(E)
-        self._rot_scratch = np.empty((E, self._rot_width))
+        self._x = new("x", (mesh.n_vertices, d))
+        self._v = new("v", (mesh.n_vertices, d))
+        self._rot = new("rot", (E, self._rot_width))
+        self._q = new("q", (nnz, d))
+        self._entry_force = new("entry_force", (nnz, d))
+        self._elem_energy = new("elem_energy", (E,))
+        self._rot_scratch = new("rot_scratch", (E, self._rot_width))
         # per element: 3D rotation solves of the last step that hit the iteration cap
-        self._rot_cap_hits = np.zeros(E, dtype=np.int64)
-        # their total over the last step (see StepResult.rotation_cap_hits)
-        self.rotation_cap_hits = 0
-        self._force_step = np.zeros(d)
-        self._force_sum = np.zeros(d)
+        self._rot_cap_hits = new("rot_cap_hits", (E,), np.int64)
+        self._force_step = new("force_step", (d,))
+        self._force_sum = new("force_sum", (d,))
+        center, mvel = new("center", (d,)), new("mvel", (d,))
+        center[:] = self._center  # checked by the surroundings
+        self._center, self._mvel = center, mvel
+        self._near = new("near", self._surface.shape, np.int64)  # sides within reach
         n_s = len(self._sc_verts)
-        self._sc_order = np.repeat(np.arange(n_s, dtype=np.int64)[:, None], 2, axis=1)
-        self._sc_keys = np.zeros((n_s, 2))
-        self._sc_ref = np.zeros((n_s, 2))
-        self._sc_cand = np.zeros((4 * n_s + 16, 2), dtype=np.int64)
-        self._sc_status = np.zeros(4, dtype=np.int64)  # valid, count, overflows, tangled
+        self._sc_order = new("sc_order", (n_s, 2), np.int64)
+        self._sc_order[:] = np.arange(n_s, dtype=np.int64)[:, None]
+        self._sc_keys = new("sc_keys", (n_s, 2))
+        self._sc_ref = new("sc_ref", (n_s, 2))
+        self._sc_cand = new("sc_cand", (4 * n_s + 16, 2), np.int64)
+        self._sc_status = new("sc_status", (4,), np.int64)  # valid, count, overflows, tangled
         # tangled states, per connected body (gradelastic_env.sim.tangled)
         n_bodies = int(self._element_body.max()) + 1
-        self._body_tangled = np.zeros(n_bodies, dtype=np.int64)
-        self._rot_acc = np.zeros((n_bodies, 9))
-        self._touching = False  # the manipulator touched the body in the last step
+        self._body_tangled = new("body_tangled", (n_bodies,), np.int64)
+        self._rot_acc = new("rot_acc", (n_bodies, 9))
+        self._clock = new("clock", (len(_CLOCK),))
+        self._flags = new("flags", (len(_FLAGS),), np.int64)
         self._backup: WorldState | None = None
-        # (elastic, kinetic, vmax) of the current state, as the last step's kernel
-        # returned them; None after anything that changes the state from outside.
-        self._summary: tuple[float, float, float] | None = None
+        self._summary = None
         # Energy budget since the state was last set from outside (see step()).
         self._budget = math.inf
         self.time = 0.0
@@ -320,6 +335,61 @@ class World(WorldBase):
         self._work = (self._entry_force, self._elem_energy, self._rot_scratch,
                       self._rot_cap_hits)
         self._tangles = (self._element_body, self._body_tangled, self._body_first, self._rot_acc)
+
+    # The step's bookkeeping, in self._clock and self._flags (see _allocate).
+    @property
+    def time(self) -> float:
+        """World time [s]."""
+        return float(self._clock[_CLOCK["time"]])
+
+    @time.setter
+    def time(self, value: float) -> None:
+        self._clock[_CLOCK["time"]] = value
+
+    @property
+    def _summary(self) -> tuple[float, float, float] | None:
+        """``(elastic, kinetic, vmax)`` of the current state, as the last step's kernel
+        returned them; None after anything that changes the state from outside."""
+        if not self._flags[_FLAGS["summary"]]:
+            return None
+        c = self._clock
+        return c[_CLOCK["elastic"]], c[_CLOCK["kinetic"]], c[_CLOCK["vmax"]]
+
+    @_summary.setter
+    def _summary(self, value) -> None:
+        if value is None:
+            self._flags[_FLAGS["summary"]] = 0
+            return
+        self._clock[_CLOCK["elastic"]], self._clock[_CLOCK["kinetic"]], self._clock[
+            _CLOCK["vmax"]] = value
+        self._flags[_FLAGS["summary"]] = 1
+
+    @property
+    def _budget(self) -> float:
+        return self._clock[_CLOCK["budget"]]
+
+    @_budget.setter
+    def _budget(self, value: float) -> None:
+        self._clock[_CLOCK["budget"]] = value
+
+    @property
+    def _touching(self) -> bool:
+        """The manipulator touched the body in the last step."""
+        return bool(self._flags[_FLAGS["touching"]])
+
+    @_touching.setter
+    def _touching(self, value: bool) -> None:
+        self._flags[_FLAGS["touching"]] = value
+
+    @property
+    def rotation_cap_hits(self) -> int:
+        """3D rotation solves of the last step that hit the iteration cap (see
+        :attr:`StepResult.rotation_cap_hits`)."""
+        return int(self._flags[_FLAGS["cap_hits"]])
+
+    @rotation_cap_hits.setter
+    def rotation_cap_hits(self, value: int) -> None:
+        self._flags[_FLAGS["cap_hits"]] = value
 
     def _manipulator_bundle(self) -> tuple:
         m = self.manipulator
@@ -599,11 +669,11 @@ class World(WorldBase):
             e0, k0, vmax0 = self.elastic_energy(), self.kinetic_energy(), self._vmax()
         else:  # what the last step's kernel measured on this very state
             e0, k0, vmax0 = summary
-        scale = e0 + k0 + self._collapse_energy + self._energy_input(T, vmax0)
-        budget = (scale if summary is None
-                  else min(self._budget + self._energy_input(T, vmax0, False), scale))
-        finite = math.isfinite(e0 + k0)
-        return (self.energy_blowup * budget if finite else -1.0), budget, vmax0
+        limit, budget = guard_limit(self.energy_blowup, self._collapse_energy, e0, k0,
+                                    self._energy_input(T, vmax0),
+                                    self._energy_input(T, vmax0, False), self._budget,
+                                    summary is None)
+        return float(limit), float(budget), vmax0
 
     # --- stepping --------------------------------------------------------------------
 
@@ -684,9 +754,7 @@ class World(WorldBase):
 
     def _substeps_to_travel(self, T: float, speed: float) -> int:
         """Sub-steps that keep a vertex at ``speed`` within the travel bound."""
-        if not (speed * T > self._travel and math.isfinite(speed)):
-            return 1  # a non-finite speed is the divergence checks' to report
-        return math.ceil(1.05 * speed * T / self._travel)  # 5% for the speed-up ahead
+        return int(substeps_to_travel(T, speed, self._travel))
 
     def _check_diverged(self, limit, n_sub, dt, done, energy, end_energy, finite) -> None:
         """Roll back and raise :class:`SimulationDiverged` if the step failed."""

@@ -1,0 +1,271 @@
+"""N copies of one world stepped by one kernel call (issue 13).
+
+:class:`WorldBatch` holds N :class:`~gradelastic_env.sim.world.World` copies of one
+scene (the same mesh and settings, each its own state) whose arrays are rows of
+stacked arrays (``x (N, V, d)``, ...), so that
+:func:`~gradelastic_env.sim.advance.advance_batch` steps every copy in one call,
+spread over the threads. Each copy's kernel sees exactly what its world would pass
+on its own, so a copy evolves bit for bit as a single world does.
+
+The batch runs the common case of :meth:`World.step` for all copies at once: the
+sub-step plan, the energy guard, the rollback copy and the bookkeeping, vectorised
+over copies with the same arithmetic (:func:`~gradelastic_env.sim.stepping.guard_limit`,
+:func:`~gradelastic_env.sim.stepping.substeps_to_travel`). Whatever is rare is left to
+the copy's own world: a copy whose step diverged, overflowed its self-contact
+candidate list or outran its travel bound is restored to its state before the step
+and stepped again by its own :meth:`World.step` (which retries, grows or raises
+:class:`SimulationDiverged`, rolled back, as it always does); a tangled copy's
+relaxation is its world's too. There is no second implementation of the physics.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import checks
+from .advance import advance_batch
+from .state import SimulationDiverged
+from .stepping import guard_limit, substeps_to_travel
+from .world import _CLOCK, _FLAGS, _OVERFLOW, _TANGLED, World
+
+__all__ = ["WorldBatch", "BatchStepResult"]
+
+# What a step changes in a copy and its rollback restores: the state and the
+# self-contact lists that carry over between steps (the rest offsets only with
+# plasticity: without it nothing in a step changes them). Work arrays that a step
+# overwrites before it reads them are not kept.
+_KEPT = ("x", "v", "rot", "center", "mvel", "clock", "flags", "sc_order", "sc_keys",
+         "sc_ref", "sc_cand", "sc_status", "body_tangled")
+
+
+@dataclass
+class BatchStepResult:
+    """What one control step did to each copy (arrays over the ``N`` copies; see
+    :class:`~gradelastic_env.sim.state.StepResult` for each field). ``diverged[c]``:
+    copy ``c`` diverged and was rolled back to its state before the step (its
+    ``substeps`` is then the sub-step where it was detected, its force zero);
+    ``reasons`` maps each such copy to the reason."""
+
+    substeps: np.ndarray
+    contact_force: np.ndarray
+    contacts: np.ndarray
+    energy: np.ndarray
+    kinetic_energy: np.ndarray
+    diverged: np.ndarray
+    reasons: dict
+
+
+class WorldBatch:
+    """``n`` copies of ``world`` (its mesh and settings; each copy starts from the
+    rest state, as after :meth:`World.reset`), stepped together.
+
+    ``worlds[c]`` is copy ``c``: a full :class:`World` for anything per copy (reset,
+    positions, the manipulator, energies, get/set state); its arrays are rows of
+    the batch's, so what it changes the batch steps. :attr:`positions` and the other
+    stacked views are read-only; set per copy through ``worlds[c]``. The template
+    ``world`` itself is not part of the batch and is left as it is.
+    """
+
+    def __init__(self, world: World, n: int):
+        if not isinstance(world, World):
+            raise checks.ParameterError("world", "a gradelastic_env.sim.world.World", type(world))
+        self.n = checks.integer("n", n, 1)
+        self._stacks: dict[str, np.ndarray] = {}
+        self.worlds: list[World] = []
+        for c in range(self.n):
+            w = copy.copy(world)  # the mesh, settings and constant arrays are shared
+            w._allocate(self._storage(c))
+            w.reset()
+            self.worlds.append(w)
+        self.template = self.worlds[0]
+        kept = _KEPT + (("q",) if world.plasticity is not None else ())
+        self._backup = {name: self._stacks[name].copy() for name in kept}
+        self._out = np.zeros((self.n, 9))
+        self._active = np.ones(self.n, dtype=np.bool_)
+        self._bundles()
+
+    def _storage(self, c: int):
+        stacks, n = self._stacks, self.n
+
+        def storage(name, shape, dtype=np.float64):
+            if name not in stacks:
+                stacks[name] = np.zeros((n, *shape), dtype)
+            return stacks[name][c]
+
+        return storage
+
+    def _bundles(self) -> None:
+        """The kernel's stacked bundles (again after the candidate lists grow)."""
+        s, w = self._stacks, self.template
+        self._state = (s["x"], s["v"], s["rot"], s["q"])
+        self._work = (s["entry_force"], s["elem_energy"], s["rot_scratch"], s["rot_cap_hits"])
+        self._tangles = (w._element_body, s["body_tangled"], w._body_first, s["rot_acc"])
+        m = w.manipulator
+        self._manipulator = (m is not None, s["center"], s["mvel"],
+                             0.0 if m is None else float(m.radius),
+                             0.0 if m is None else float(m.friction), w._surface, w._n_surface,
+                             s["near"], s["force_step"], s["force_sum"])
+        self._self_contact = (w.self_contact, w._sc_gate, w._sc_pair_offsets,
+                              w._sc_pair_entries, w._rest, w._sc_edges, w._sc_verts,
+                              s["sc_order"], s["sc_keys"], s["sc_ref"], s["sc_cand"],
+                              s["sc_status"], w._sc_thickness, w._sc_margin, w._sc_exclude)
+
+    # --- stacked views -----------------------------------------------------------------
+
+    def _view(self, name: str) -> np.ndarray:
+        view = self._stacks[name].view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Vertex positions ``(N, V, d)`` of every copy (read-only view)."""
+        return self._view("x")
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self._view("v")
+
+    @property
+    def manipulator_positions(self) -> np.ndarray:
+        """``(N, d)``, read-only."""
+        return self._view("center")
+
+    @property
+    def manipulator_velocities(self) -> np.ndarray:
+        """``(N, d)``, writable: the commanded velocities of the next step, already
+        capped at ``max_speed`` (:func:`~gradelastic_env.sim.stepping.cap_speeds`, as
+        :attr:`World.manipulator_velocity` caps them)."""
+        return self._stacks["mvel"]
+
+    # --- stepping ----------------------------------------------------------------------
+
+    def step(self, control_dt: float | None = None, active=None) -> BatchStepResult:
+        """Advance every copy (or those with ``active (N,)`` true; the others are left
+        as they are, with ``substeps`` 0) by ``control_dt`` seconds (default the
+        world's), as each copy's :meth:`World.step` would (``ValueError`` for a control
+        step that needs more than ``max_substeps``, nothing changed). A copy that
+        diverges is rolled back and reported in the result instead of raising."""
+        w0, s, n = self.template, self._stacks, self.n
+        n_sub0, dt0 = w0.substeps_for(control_dt)
+        w0._check_substeps(n_sub0, dt0)
+        T = n_sub0 * dt0
+        if active is None:
+            self._active.fill(True)
+        else:
+            self._active[:] = np.asarray(active, dtype=np.bool_)
+        active = self._active
+        status, clock, flags = s["sc_status"], s["clock"], s["flags"]
+        for c in np.flatnonzero((status[:, _TANGLED] != 0) & active):  # the shared rotation is no model of contact
+            w = self.worlds[c]
+            w._untangle(w._bodies_within_reach(T))
+        for name, kept in self._backup.items():
+            np.copyto(kept, s[name])
+        fresh = flags[:, _FLAGS["summary"]] == 0
+        for c in np.flatnonzero(fresh & active):  # the state was set from outside: measure it
+            w = self.worlds[c]
+            clock[c, _CLOCK["elastic"]] = w.elastic_energy()
+            clock[c, _CLOCK["kinetic"]] = w.kinetic_energy()
+            clock[c, _CLOCK["vmax"]] = w._vmax()
+        e0, k0 = clock[:, _CLOCK["elastic"]], clock[:, _CLOCK["kinetic"]]
+        vmax0 = clock[:, _CLOCK["vmax"]].copy()
+        blowup = np.array([w.energy_blowup for w in self.worlds])  # a copy's own may differ
+        limit, budget = guard_limit(blowup, w0._collapse_energy, e0, k0,
+                                    w0._energy_input(T, vmax0), w0._energy_input(T, vmax0, False),
+                                    clock[:, _CLOCK["budget"]], fresh)
+        flags[active, _FLAGS["summary"]] = 0
+        n_sub = np.minimum(w0.max_substeps,
+                           np.maximum(n_sub0, substeps_to_travel(T, vmax0, w0._travel)))
+        dt = T / n_sub
+        s["force_sum"].fill(0.0)
+        s["rot_cap_hits"].fill(0)
+        out = self._out
+        advance_batch(n_sub, dt, limit, self._active, self._state, w0._body, self._material(),
+                      w0._surroundings(), self._manipulator, self._self_contact, self._work,
+                      self._tangles, out)
+        out[~active] = 0.0
+        done = out[:, 0]
+        redo = active & ((status[:, _OVERFLOW] != 0) | (limit < 0.0) | (done < n_sub)
+                | (out[:, 4] == 0.0) | ~(out[:, 3] <= limit)
+                | ((done == n_sub) & (out[:, 8] * dt > w0._travel)))
+        ok = active & ~redo
+        # the common case, as World.step ends it
+        clock[ok, _CLOCK["time"]] += T
+        clock[ok, _CLOCK["elastic"]] = out[ok, 3]
+        clock[ok, _CLOCK["kinetic"]] = out[ok, 5]
+        clock[ok, _CLOCK["vmax"]] = out[ok, 7]
+        clock[ok, _CLOCK["budget"]] = budget[ok]
+        flags[ok, _FLAGS["summary"]] = 1
+        flags[ok, _FLAGS["cap_hits"]] = s["rot_cap_hits"][ok].sum(axis=1)
+        touching = out[:, 2] > 0
+        was_touching = flags[:, _FLAGS["touching"]] != 0
+        for c in np.flatnonzero(ok & ((status[:, _TANGLED] != 0) | (was_touching & ~touching))):
+            self.worlds[c]._after_step_tangled(bool(touching[c]))
+        flags[ok, _FLAGS["touching"]] = touching[ok]
+        result = BatchStepResult(
+            substeps=np.where(active, n_sub, 0),
+            contact_force=s["force_sum"] / n_sub[:, None],
+            contacts=out[:, 2].astype(np.int64),
+            energy=out[:, 3].copy(),
+            kinetic_energy=out[:, 5].copy(),
+            diverged=np.zeros(n, dtype=np.bool_),
+            reasons={},
+        )
+        for c in np.flatnonzero(redo):
+            self._step_alone(int(c), T, result)
+        return result
+
+    def _material(self) -> tuple:
+        """The material bundle with the creep rate in place of ``creep · dt`` (the
+        kernel multiplies by each copy's sub-step, as World._material does)."""
+        m = self.template._material(1.0)
+        return m[:4] + (float(self.template.plasticity.creep) if m[2] else 0.0,) + m[5:]
+
+    def _step_alone(self, c: int, T: float, result: BatchStepResult) -> None:
+        """Copy ``c`` back to its state before the batch's step, then stepped by its own
+        :meth:`World.step` (which retries, grows its candidate list or diverges)."""
+        s = self._stacks
+        for name, kept in self._backup.items():
+            np.copyto(s[name][c], kept[c])
+        w = self.worlds[c]
+        try:
+            r = w.step(T)
+        except SimulationDiverged as exc:
+            result.diverged[c] = True
+            result.reasons[c] = exc.reason
+            result.substeps[c] = exc.substep
+            result.contact_force[c] = 0.0
+            result.contacts[c] = 0
+            result.energy[c] = w.elastic_energy()
+            result.kinetic_energy[c] = w.kinetic_energy()
+        else:
+            result.substeps[c] = r.substeps
+            result.contact_force[c] = r.contact_force
+            result.contacts[c] = r.contacts
+            result.energy[c] = r.energy
+            result.kinetic_energy[c] = r.kinetic_energy
+        self._adopt_candidates()
+
+    def _adopt_candidates(self) -> None:
+        """A copy whose candidate list overflowed grew its own (World.step): room for
+        as many in every copy's row, the lists carried over."""
+        rows = [w._sc_cand for w in self.worlds]
+        cap = max(len(r) for r in rows)
+        if cap == self._stacks["sc_cand"].shape[1]:
+            return
+        grown = np.zeros((self.n, cap, 2), dtype=np.int64)
+        kept = np.zeros_like(grown)
+        old_kept = self._backup["sc_cand"]
+        for c, (w, row) in enumerate(zip(self.worlds, rows)):
+            grown[c, : len(row)] = row
+            kept[c, : old_kept.shape[1]] = old_kept[c]
+            w._sc_cand = grown[c]
+        self._stacks["sc_cand"] = grown
+        self._backup["sc_cand"] = kept
+        self._bundles()
+
+    def __repr__(self) -> str:
+        return f"WorldBatch(n={self.n}, {self.template!r})"
