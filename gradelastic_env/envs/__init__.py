@@ -2,8 +2,10 @@
 
 ``base`` (what the tabletop tasks share), ``push`` and ``shape`` (the tasks),
 ``scene`` (scene settings: the YAML defaults in ``scenes/`` shipped as package data,
-keyword overrides, the mesh under an element budget), ``render`` (headless frames)
-and ``viewer`` (the pygame window). Importing this package only registers the ids:
+keyword overrides, the mesh under an element budget), ``features`` (what the tasks
+read off the world, batch-first), ``vector`` (the native vector envs of
+``gymnasium.make_vec``), ``render`` (headless frames) and ``viewer`` (the pygame
+window). Importing this package only registers the ids:
 entry points are strings, so no kernel is compiled.
 """
 
@@ -11,13 +13,16 @@ from gymnasium.envs.registration import register, registry
 
 __all__ = ["ENV_IDS"]
 
-# id -> (entry point, max_episode_steps)
+# id -> (entry point, native vector entry point, max_episode_steps)
 _ENTRY_POINTS = {
-    "GradElastic/Push-v0": ("gradelastic_env.envs.push:PushEnv", 200),
-    "GradElastic/Shape-v0": ("gradelastic_env.envs.shape:ShapeEnv", 200),
+    "GradElastic/Push-v0": ("gradelastic_env.envs.push:PushEnv",
+                            "gradelastic_env.envs.vector:PushVectorEnv", 200),
+    "GradElastic/Shape-v0": ("gradelastic_env.envs.shape:ShapeEnv",
+                             "gradelastic_env.envs.vector:ShapeVectorEnv", 200),
 }
 ENV_IDS = tuple(_ENTRY_POINTS)
 
-for _env_id, (_entry_point, _steps) in _ENTRY_POINTS.items():
+for _env_id, (_entry_point, _vector_entry_point, _steps) in _ENTRY_POINTS.items():
     if _env_id not in registry:
-        register(id=_env_id, entry_point=_entry_point, max_episode_steps=_steps)
+        register(id=_env_id, entry_point=_entry_point, vector_entry_point=_vector_entry_point,
+                 max_episode_steps=_steps)

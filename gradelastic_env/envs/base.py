@@ -10,6 +10,7 @@ module never touches the kernels.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -20,6 +21,7 @@ from gymnasium.vector import AutoresetMode
 
 from ..sim.checks import ParameterError
 from ..sim.world import HalfPlane, Manipulator, Plasticity, SimulationDiverged, World
+from .features import drive, fill_observations, nearest_gaps, weighted_means
 from .scene import MeshChoice, choose_mesh, resolve_scene
 
 __all__ = ["TabletopEnv"]
@@ -123,6 +125,7 @@ class TabletopEnv(gym.Env):
         self._radius = cfg["manipulator_radius"]
         self._speed = cfg["manipulator_speed"]
         self._half = half
+        self._arena_limit = half - cfg["manipulator_radius"]  # the circle's centre stays within
         self._dt = cfg["control_dt"]
         walls = [
             HalfPlane((1.0, 0.0), -half, WALL_FRICTION),
@@ -185,16 +188,15 @@ class TabletopEnv(gym.Env):
 
     def body_centre(self) -> np.ndarray:
         """Centre of mass of the body."""
-        return self._mass_fraction @ self.world.positions
+        return weighted_means(self._mass_fraction, self.world.positions[None])[0]
 
     def surface_positions(self) -> np.ndarray:
         return self.world.positions[self._surface]
 
     def manipulator_gap(self) -> float:
         """Distance from the circle's rim to the nearest surface vertex (0 in contact)."""
-        rel = self.surface_positions() - self.world.manipulator_position
-        nearest = float(np.sqrt(np.min(np.einsum("ij,ij->i", rel, rel))))
-        return max(nearest - self._radius, 0.0)
+        return float(nearest_gaps(self.world.positions[None], self._surface,
+                                  self.world.manipulator_position[None], self._radius)[0])
 
     def _place(self, body_centre: np.ndarray, manipulator: np.ndarray) -> None:
         self.world.reset()
@@ -213,23 +215,12 @@ class TabletopEnv(gym.Env):
         raise RuntimeError("could not place the manipulator clear of the body")
 
     def _observe(self) -> np.ndarray:
-        x = self.world.positions
-        s = 1.0 / self._half
-        obs = self._obs
-        n = 2 * len(self._surface)
-        obs[:n] = (x[self._surface] * s).ravel()
-        obs[n : n + 2] = self.world.manipulator_position * s
-        obs[n + 2 : n + 4] = self.world.manipulator_velocity / self._speed
-        obs[n + 4 : n + 6] = self.body_centre() * s
-        obs[n + 6 : n + 8] = self._body_velocity() / self._speed
-        obs[n + 8 :] = self._goal_observation()
-        # Walls keep every point inside the arena up to contact round-off: clip so the
-        # declared bounds hold exactly.
-        np.clip(obs, -1.0, 1.0, out=obs)
-        return obs.copy()
-
-    def _body_velocity(self) -> np.ndarray:
-        return self._mass_fraction @ self.world.velocities
+        w = self.world
+        fill_observations(self._obs[None], w.positions[None], w.velocities[None],
+                          w.manipulator_position[None], w.manipulator_velocity[None],
+                          self._surface, self._mass_fraction, self._half, self._speed,
+                          self._goal_observation()[None])
+        return self._obs.copy()
 
     def _check_action(self, action) -> np.ndarray:
         try:
@@ -269,11 +260,8 @@ class TabletopEnv(gym.Env):
 
     def step(self, action):
         a = self._check_action(action)
-        target = self.world.manipulator_position + a * self._speed * self._dt
-        # The circle stays inside the arena: move it to the clamped point exactly.
-        lim = self._half - self._radius
-        target = np.clip(target, -lim, lim)
-        self.world.manipulator_velocity = (target - self.world.manipulator_position) / self._dt
+        self.world.manipulator_velocity = drive(self.world.manipulator_position[None], a[None],
+                                                self._speed, self._dt, self._arena_limit)[0]
         truncated = False
         try:
             result = self.world.step(self._dt)
@@ -331,6 +319,18 @@ class TabletopEnv(gym.Env):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+    def _copy_for(self, world: World) -> TabletopEnv:
+        """This env over ``world`` (a copy of its world in a
+        :class:`~gradelastic_env.sim.batch.WorldBatch`): the mesh and settings shared,
+        everything else its own, not yet reset (its generator unseeded, as a new env's)."""
+        memo = {id(self.world): world, id(self.mesh): self.mesh,
+                id(self.mesh_choice): self.mesh_choice, id(self._renderer): None,
+                id(self._viewer): None}
+        env = copy.deepcopy(self, memo)
+        env._np_random = None
+        env._np_random_seed = None
+        return env
 
     def __getstate__(self):
         state = self.__dict__.copy()

@@ -6,7 +6,13 @@ import numpy as np
 
 from .base import TabletopEnv
 
-__all__ = ["PushEnv"]
+__all__ = ["PushEnv", "goal_distances"]
+
+
+def goal_distances(centres: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """``|centre - goal|`` per copy (``(N, 2)`` each), elementwise."""
+    d = centres - goals
+    return np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
 
 
 class PushEnv(TabletopEnv):
@@ -129,18 +135,28 @@ class PushEnv(TabletopEnv):
         self._distance = self._goal_distance()
 
     def _goal_distance(self) -> float:
-        return float(np.linalg.norm(self.body_centre() - self.goal))
+        return float(goal_distances(self.body_centre()[None], self.goal[None])[0])
 
     def _reset_info(self) -> dict:
         return {"distance": self._distance, "is_success": False}
 
     def _task_step(self):
-        distance = self._goal_distance()
-        progress = self.progress_weight * (self._distance - distance) / self._half
-        self._distance = distance
-        contact = -self.contact_weight * self.manipulator_gap() / self._half
-        success = distance <= self.config["goal_tolerance"]
-        bonus = self.success_bonus if success else 0.0
+        distance = goal_distances(self.body_centre()[None], self.goal[None])
+        gap = np.array([self.manipulator_gap()])
+        reward, success, terms = self.task_terms(distance, np.array([self._distance]), gap,
+                                                 self._half, self.config["goal_tolerance"])
+        self._distance = float(distance[0])
+        return float(reward[0]), bool(success[0]), {k: float(v[0]) for k, v in terms.items()}
+
+    @classmethod
+    def task_terms(cls, distance, previous, gap, half: float, tolerance: float):
+        """``(reward, success, terms)`` per copy (arrays; the single env passes a batch
+        of one) from the centre-to-goal ``distance`` now and ``previous``ly and the
+        circle's ``gap`` to the surface."""
+        progress = cls.progress_weight * (previous - distance) / half
+        contact = -cls.contact_weight * gap / half
+        success = distance <= tolerance
+        bonus = np.where(success, cls.success_bonus, 0.0)
         terms = {
             "reward_progress": progress,
             "reward_contact": contact,
