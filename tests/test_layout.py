@@ -73,12 +73,14 @@ def test_the_envs_never_call_a_kernel(module):
 
 def test_fused_kernels_are_keyed_on_their_callees_sources():
     from gradelastic_env.bench import baselines
-    from gradelastic_env.sim import advance
+    from gradelastic_env.sim import advance, batch
     from gradelastic_env.sim.numba_cache import cache_stamp
 
     for kernel, callees in ((advance.advance, {"elastic.py", "contact.py", "self_contact.py"}),
                             (advance.advance_parallel, {"elastic.py", "contact.py", "self_contact.py"}),
                             (advance._elements, {"elastic.py"}),
+                            (advance.advance_batch, {"elastic.py", "contact.py"}),
+                            (batch._plan, {"stepping.py"}),
                             (baselines._advance, {"contact.py", "elastic.py"})):
         stamp = cache_stamp(kernel)
         names = {entry[0] for entry in stamp[1:]}

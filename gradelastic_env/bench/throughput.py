@@ -1,5 +1,6 @@
 """Environment throughput (``gradelastic bench env``): env steps per second per id,
-unwrapped, wrapped and rendered, and through Gymnasium's Sync/Async vector envs.
+unwrapped, wrapped and rendered, and as vector envs: the native batch (per number of
+copies and threads) next to Gymnasium's Sync/Async vector envs of the same env.
 It measures speed; it asserts nothing."""
 
 from __future__ import annotations
@@ -60,22 +61,70 @@ def _time_env(make, steps: int, render: bool) -> dict:
         env.close()
 
 
-def _time_vec(env_id: str, mode: str, steps: int) -> float:
-    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+# The vector settings measured (num_envs; native also per thread count). Async runs
+# one process per copy: beyond a few copies per core it only thrashes, so it stops
+# at 16.
+NATIVE_NUM_ENVS = (1, 16, 64, 256)
+NATIVE_THREADS = (1, 2)
+SYNC_NUM_ENVS = (16, 64)
+ASYNC_NUM_ENVS = (2, 4, 16)
+
+
+def time_vector_env(envs, seconds: float) -> float:
+    """Random-action steps per second (copies x steps) of a Gymnasium vector env over
+    at least ``seconds`` (after a warm-up), autoresetting as it does."""
     envs.reset(seed=0)
     envs.action_space.seed(0)
-    for _ in range(10):
-        envs.step(envs.action_space.sample())
-    start = time.perf_counter()
-    for _ in range(steps):
-        envs.step(envs.action_space.sample())
-    elapsed = time.perf_counter() - start
-    envs.close()
-    return 2 * steps / elapsed
+    actions = [envs.action_space.sample() for _ in range(32)]
+    for i in range(5):
+        envs.step(actions[i])
+    done, start = 0, time.perf_counter()
+    while True:
+        envs.step(actions[done % 32])
+        done += 1
+        elapsed = time.perf_counter() - start
+        if done >= 3 and elapsed >= seconds:
+            return envs.num_envs * done / elapsed
+
+
+def _time_vec(env_id: str, mode: str, num_envs: int, seconds: float, threads=None) -> float:
+    import numba
+
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode)
+    previous = numba.get_num_threads()
+    try:
+        if threads is not None:
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        return time_vector_env(envs, seconds)
+    finally:
+        numba.set_num_threads(previous)
+        envs.close()
+
+
+def run_vector(env_id: str, seconds: float) -> dict:
+    """Steps/s of the native batch (``gym.make_vec``'s vector entry point) per
+    num_envs and thread count, of SyncVectorEnv and AsyncVectorEnv of the same env,
+    all in this run, and the ratios the issue asks for (native 64 copies on 2 threads
+    against sync 64 and the best async; 2 threads against 1)."""
+    native = {str(n): {str(t): _time_vec(env_id, "vector_entry_point", n, seconds, t)
+                       for t in NATIVE_THREADS} for n in NATIVE_NUM_ENVS}
+    sync = {str(n): _time_vec(env_id, "sync", n, seconds) for n in SYNC_NUM_ENVS}
+    asynchronous = {str(n): _time_vec(env_id, "async", n, seconds) for n in ASYNC_NUM_ENVS}
+    best = max(native["64"].values())
+    return {
+        "native": native,
+        "sync": sync,
+        "async": asynchronous,
+        "native_64_over_sync_64": native["64"]["2"] / sync["64"],
+        "native_64_over_best_async": native["64"]["2"] / max(asynchronous.values()),
+        "native_64_threads_2_over_1": native["64"]["2"] / native["64"]["1"],
+        "native_64_best": best,
+    }
 
 
 def run_env(quick: bool = False, log=print) -> dict:
     n = 300 if quick else 3000
+    seconds = 0.3 if quick else 1.5
     out = {}
     for env_id in ENV_IDS:
         raw = _time_env(lambda env_id=env_id: gym.make(env_id).unwrapped, n, False)
@@ -88,17 +137,24 @@ def run_env(quick: bool = False, log=print) -> dict:
             "steps_per_second_unwrapped": raw["steps_per_second"],
             "physics_fraction": wrapped["physics_fraction"],
             "rendered_steps_per_second": rendered["steps_per_second"],
-            "vec_sync_2_steps_per_second": _time_vec(env_id, "sync", n // 4),
-            "vec_async_2_steps_per_second": _time_vec(env_id, "async", n // 4),
+            "vector": run_vector(env_id, seconds),
             "substeps": wrapped["substeps"],
             "elements": wrapped["elements"],
         }
         out[env_id] = row
+        vec = row["vector"]
         log(f"{env_id}: {row['steps_per_second']:.0f} steps/s "
             f"(unwrapped {row['steps_per_second_unwrapped']:.0f}; "
             f"physics {100 * row['physics_fraction']:.0f}% of the time), "
-            f"{row['rendered_steps_per_second']:.0f} rendered steps/s, make_vec x2: "
-            f"sync {row['vec_sync_2_steps_per_second']:.0f}, async {row['vec_async_2_steps_per_second']:.0f} "
-            f"steps/s; {row['elements']} elements, {row['substeps']} sub-steps per step")
+            f"{row['rendered_steps_per_second']:.0f} rendered steps/s; "
+            f"{row['elements']} elements, {row['substeps']} sub-steps per step")
+        for num, by_threads in vec["native"].items():
+            log(f"  native x{num}: " + ", ".join(f"{sps:,.0f} steps/s on {t} thread(s)"
+                                                 for t, sps in by_threads.items()))
+        log("  sync " + ", ".join(f"x{k}: {v:,.0f}" for k, v in vec["sync"].items())
+            + "; async " + ", ".join(f"x{k}: {v:,.0f}" for k, v in vec["async"].items())
+            + " steps/s")
+        log(f"  native x64 on 2 threads: {vec['native_64_over_sync_64']:.1f}x sync x64, "
+            f"{vec['native_64_over_best_async']:.1f}x the best async, "
+            f"{vec['native_64_threads_2_over_1']:.2f}x itself on 1 thread")
     return out
-

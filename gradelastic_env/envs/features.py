@@ -56,19 +56,47 @@ def fill_observations(out, x, v, centers, velocities, surface, mass_fraction, ha
     surface vertices, circle centre and velocity, body centre and velocity, then the
     task's ``goal_observations (N, g)``; positions over ``half``, velocities over
     ``speed``, clipped to ``[-1, 1]`` (walls keep every point inside the arena up to
-    contact round-off: the declared bounds hold exactly). Returns the body centres."""
-    n = x.shape[0]
-    s = 1.0 / half
-    k = 2 * len(surface)
-    centres = weighted_means(mass_fraction, x)
-    out[:, :k] = (x[:, surface] * s).reshape(n, k)
-    out[:, k : k + 2] = centers * s
-    out[:, k + 2 : k + 4] = velocities / speed
-    out[:, k + 4 : k + 6] = centres * s
-    out[:, k + 6 : k + 8] = weighted_means(mass_fraction, v) / speed
-    out[:, k + 8 :] = goal_observations
-    np.clip(out, -1.0, 1.0, out=out)
+    contact round-off: the declared bounds hold exactly). Returns the body centres
+    (as :func:`weighted_means`)."""
+    centres = np.empty((x.shape[0], x.shape[2]))
+    _observe(out, x, v, centers, velocities, surface, mass_fraction, 1.0 / half, speed,
+             goal_observations, centres)
     return centres
+
+
+@njit(cache=True)
+def _clip1(value):
+    return min(max(value, -1.0), 1.0)
+
+
+@njit(cache=True)
+def _observe(out, x, v, centers, velocities, surface, mass_fraction, s, speed,
+             goal_observations, centres):
+    k = 2 * surface.shape[0]
+    for c in range(x.shape[0]):
+        for j in range(surface.shape[0]):
+            i = surface[j]
+            out[c, 2 * j] = _clip1(x[c, i, 0] * s)
+            out[c, 2 * j + 1] = _clip1(x[c, i, 1] * s)
+        cx = cy = vx = vy = 0.0  # summed in weighted_means' order: the same bits
+        for i in range(x.shape[1]):
+            w = mass_fraction[i]
+            cx += w * x[c, i, 0]
+            cy += w * x[c, i, 1]
+            vx += w * v[c, i, 0]
+            vy += w * v[c, i, 1]
+        centres[c, 0] = cx
+        centres[c, 1] = cy
+        out[c, k] = _clip1(centers[c, 0] * s)
+        out[c, k + 1] = _clip1(centers[c, 1] * s)
+        out[c, k + 2] = _clip1(velocities[c, 0] / speed)
+        out[c, k + 3] = _clip1(velocities[c, 1] / speed)
+        out[c, k + 4] = _clip1(cx * s)
+        out[c, k + 5] = _clip1(cy * s)
+        out[c, k + 6] = _clip1(vx / speed)
+        out[c, k + 7] = _clip1(vy / speed)
+        for j in range(goal_observations.shape[1]):
+            out[c, k + 8 + j] = _clip1(goal_observations[c, j])
 
 
 def drive(centers, actions, speed: float, control_dt: float, limit: float) -> np.ndarray:

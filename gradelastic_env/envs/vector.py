@@ -181,8 +181,10 @@ class TabletopVectorEnv(VectorEnv):
             **terms,
             "is_success": success.copy(),
         }
+        any_reset = resetting.any()
         for key in list(infos):
-            infos[key][resetting] = 0  # as Gymnasium's: a copy without the key holds 0
+            if any_reset:
+                infos[key][resetting] = 0  # as Gymnasium's: a copy without the key holds 0
             infos["_" + key] = stepping.copy()
         ended = terminated | truncated
         obs = self._obs
@@ -200,12 +202,14 @@ class TabletopVectorEnv(VectorEnv):
             self._ended[:] = False
         else:
             self._ended[:] = ended
-        for c in np.flatnonzero(resetting):
-            infos = self._reset_copy(int(c), infos)
-        reward[resetting] = 0.0
-        # as Gymnasium's own vector envs: a key that no copy has is absent
-        infos = {key: value for key, value in infos.items()
-                 if infos["_" + key.lstrip("_")].any()}
+        if any_reset:
+            for c in np.flatnonzero(resetting):
+                infos = self._reset_copy(int(c), infos)
+            reward[resetting] = 0.0
+        if any_reset or ended.any():
+            # as Gymnasium's own vector envs: a key that no copy has is absent
+            infos = {key: value for key, value in infos.items()
+                     if infos["_" + key.lstrip("_")].any()}
         return obs.copy(), reward, terminated, truncated, infos
 
     @staticmethod

@@ -159,9 +159,11 @@ class WorldBase:
     def _energy_input(self, T: float, vmax: float, body_kinetic: bool = True) -> float:
         """What gravity and the manipulator can add in ``T`` seconds
         (:func:`~gradelastic_env.sim.stepping.energy_input`)."""
-        speed = 0.0 if self.manipulator is None else self.manipulator.max_speed
-        return energy_input(self._mass_total, self._gravity_norm, self._extent, speed, T, vmax,
-                            body_kinetic)
+        return energy_input(self._mass_total, self._gravity_norm, self._extent,
+                            self._manipulator_speed(), float(T), float(vmax), body_kinetic)
+
+    def _manipulator_speed(self) -> float:
+        return 0.0 if self.manipulator is None else float(self.manipulator.max_speed)
 
     def energy_limit(self, control_dt: float, e_elastic: float, e_kinetic: float) -> float:
         """Bound on the elastic energy during a control step.

@@ -24,12 +24,27 @@ import copy
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from . import checks
+from . import stepping as _stepping_module
 from .advance import advance_batch
+from .numba_cache import tie_cache_to_callees
 from .state import SimulationDiverged
-from .stepping import guard_limit, substeps_to_travel
-from .world import _CLOCK, _FLAGS, _OVERFLOW, _TANGLED, World
+from .stepping import energy_input, guard_limit, substeps_to_travel
+from .world import (
+    _OVERFLOW,
+    _TANGLED,
+    CLOCK_BUDGET,
+    CLOCK_ELASTIC,
+    CLOCK_KINETIC,
+    CLOCK_TIME,
+    CLOCK_VMAX,
+    FLAG_CAP_HITS,
+    FLAG_SUMMARY,
+    FLAG_TOUCHING,
+    World,
+)
 
 __all__ = ["WorldBatch", "BatchStepResult"]
 
@@ -83,8 +98,15 @@ class WorldBatch:
         self.template = self.worlds[0]
         kept = _KEPT + (("q",) if world.plasticity is not None else ())
         self._backup = {name: self._stacks[name].copy() for name in kept}
-        self._out = np.zeros((self.n, 9))
-        self._active = np.ones(self.n, dtype=np.bool_)
+        n = self.n
+        self._out = np.zeros((n, 9))
+        self._active = np.ones(n, dtype=np.bool_)
+        # the step's plan and outcome per copy (see _plan and _finish)
+        self._n_sub = np.zeros(n, dtype=np.int64)
+        self._dt, self._limit, self._budget = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._redo = np.zeros(n, dtype=np.bool_)
+        self._touching = np.zeros(n, dtype=np.bool_)
+        self._check = np.zeros(n, dtype=np.bool_)
         self._bundles()
 
     def _storage(self, c: int):
@@ -159,58 +181,41 @@ class WorldBatch:
             self._active[:] = np.asarray(active, dtype=np.bool_)
         active = self._active
         status, clock, flags = s["sc_status"], s["clock"], s["flags"]
-        for c in np.flatnonzero((status[:, _TANGLED] != 0) & active):  # the shared rotation is no model of contact
-            w = self.worlds[c]
+        for c in np.flatnonzero((status[:, _TANGLED] != 0) & active):
+            w = self.worlds[c]  # the shared rotation is no model of contact
             w._untangle(w._bodies_within_reach(T))
         for name, kept in self._backup.items():
             np.copyto(kept, s[name])
-        fresh = flags[:, _FLAGS["summary"]] == 0
-        for c in np.flatnonzero(fresh & active):  # the state was set from outside: measure it
-            w = self.worlds[c]
-            clock[c, _CLOCK["elastic"]] = w.elastic_energy()
-            clock[c, _CLOCK["kinetic"]] = w.kinetic_energy()
-            clock[c, _CLOCK["vmax"]] = w._vmax()
-        e0, k0 = clock[:, _CLOCK["elastic"]], clock[:, _CLOCK["kinetic"]]
-        vmax0 = clock[:, _CLOCK["vmax"]].copy()
+        for c in np.flatnonzero((flags[:, FLAG_SUMMARY] == 0) & active):
+            w = self.worlds[c]  # the state was set from outside: measure it
+            clock[c, CLOCK_ELASTIC] = w.elastic_energy()
+            clock[c, CLOCK_KINETIC] = w.kinetic_energy()
+            clock[c, CLOCK_VMAX] = w._vmax()
         blowup = np.array([w.energy_blowup for w in self.worlds])  # a copy's own may differ
-        limit, budget = guard_limit(blowup, w0._collapse_energy, e0, k0,
-                                    w0._energy_input(T, vmax0), w0._energy_input(T, vmax0, False),
-                                    clock[:, _CLOCK["budget"]], fresh)
-        flags[active, _FLAGS["summary"]] = 0
-        n_sub = np.minimum(w0.max_substeps,
-                           np.maximum(n_sub0, substeps_to_travel(T, vmax0, w0._travel)))
-        dt = T / n_sub
+        n_sub, dt, limit, budget = self._n_sub, self._dt, self._limit, self._budget
+        _plan(T, n_sub0, w0.max_substeps, w0._travel, w0._collapse_energy, w0._mass_total,
+              w0._gravity_norm, w0._extent, w0._manipulator_speed(), blowup, active, clock,
+              flags, n_sub, dt, limit, budget)
         s["force_sum"].fill(0.0)
         s["rot_cap_hits"].fill(0)
         out = self._out
-        advance_batch(n_sub, dt, limit, self._active, self._state, w0._body, self._material(),
+        advance_batch(n_sub, dt, limit, active, self._state, w0._body, self._material(),
                       w0._surroundings(), self._manipulator, self._self_contact, self._work,
                       self._tangles, out)
-        out[~active] = 0.0
-        done = out[:, 0]
-        redo = active & ((status[:, _OVERFLOW] != 0) | (limit < 0.0) | (done < n_sub)
-                | (out[:, 4] == 0.0) | ~(out[:, 3] <= limit)
-                | ((done == n_sub) & (out[:, 8] * dt > w0._travel)))
-        ok = active & ~redo
-        # the common case, as World.step ends it
-        clock[ok, _CLOCK["time"]] += T
-        clock[ok, _CLOCK["elastic"]] = out[ok, 3]
-        clock[ok, _CLOCK["kinetic"]] = out[ok, 5]
-        clock[ok, _CLOCK["vmax"]] = out[ok, 7]
-        clock[ok, _CLOCK["budget"]] = budget[ok]
-        flags[ok, _FLAGS["summary"]] = 1
-        flags[ok, _FLAGS["cap_hits"]] = s["rot_cap_hits"][ok].sum(axis=1)
-        touching = out[:, 2] > 0
-        was_touching = flags[:, _FLAGS["touching"]] != 0
-        for c in np.flatnonzero(ok & ((status[:, _TANGLED] != 0) | (was_touching & ~touching))):
+        redo, touching, check = self._redo, self._touching, self._check
+        contact_force = np.zeros((n, w0.dim))
+        _finish(T, w0._travel, active, n_sub, dt, limit, budget, out, status, clock, flags,
+                s["rot_cap_hits"], s["force_sum"], contact_force, redo, touching, check)
+        for c in np.flatnonzero(check):  # a tangled copy, or one the manipulator let go of
             self.worlds[c]._after_step_tangled(bool(touching[c]))
-        flags[ok, _FLAGS["touching"]] = touching[ok]
+        ok = active & ~redo
+        flags[ok, FLAG_TOUCHING] = touching[ok]
         result = BatchStepResult(
             substeps=np.where(active, n_sub, 0),
-            contact_force=s["force_sum"] / n_sub[:, None],
-            contacts=out[:, 2].astype(np.int64),
-            energy=out[:, 3].copy(),
-            kinetic_energy=out[:, 5].copy(),
+            contact_force=contact_force,
+            contacts=np.where(active, out[:, 2], 0).astype(np.int64),
+            energy=np.where(active, out[:, 3], 0.0),
+            kinetic_energy=np.where(active, out[:, 5], 0.0),
             diverged=np.zeros(n, dtype=np.bool_),
             reasons={},
         )
@@ -269,3 +274,61 @@ class WorldBatch:
 
     def __repr__(self) -> str:
         return f"WorldBatch(n={self.n}, {self.template!r})"
+
+
+@njit(cache=True)
+def _plan(T, n_sub0, max_substeps, travel, collapse_energy, mass_total, gravity_norm, extent,
+          manipulator_speed, blowup, active, clock, flags, n_sub, dt, limit, budget):
+    """The start of World.step for each active copy: the energy guard's limit and
+    budget from the measured summary, the sub-steps for the fastest vertex."""
+    for c in range(active.shape[0]):
+        if not active[c]:
+            continue
+        fresh = flags[c, FLAG_SUMMARY] == 0
+        e0, k0, vmax0 = clock[c, CLOCK_ELASTIC], clock[c, CLOCK_KINETIC], clock[c, CLOCK_VMAX]
+        limit[c], budget[c] = guard_limit(
+            blowup[c], collapse_energy, e0, k0,
+            energy_input(mass_total, gravity_norm, extent, manipulator_speed, T, vmax0, True),
+            energy_input(mass_total, gravity_norm, extent, manipulator_speed, T, vmax0, False),
+            clock[c, CLOCK_BUDGET], fresh)
+        flags[c, FLAG_SUMMARY] = 0
+        n = min(max_substeps, max(n_sub0, substeps_to_travel(T, vmax0, travel)))
+        n_sub[c] = n
+        dt[c] = T / n
+
+
+@njit(cache=True)
+def _finish(T, travel, active, n_sub, dt, limit, budget, out, status, clock, flags, cap_hits,
+            force_sum, contact_force, redo, touching, check):
+    """The end of World.step for each active copy that took the common path; ``redo``
+    marks the others (a divergence, an overflowed candidate list, a vertex faster than
+    planned), ``check`` the copies whose tangled state its world must look at."""
+    for c in range(active.shape[0]):
+        redo[c] = False
+        check[c] = False
+        touching[c] = False
+        if not active[c]:
+            continue
+        done = out[c, 0]
+        if (status[c, _OVERFLOW] != 0 or limit[c] < 0.0 or done < n_sub[c] or out[c, 4] == 0.0
+                or not out[c, 3] <= limit[c] or out[c, 8] * dt[c] > travel):
+            redo[c] = True
+            continue
+        touching[c] = out[c, 2] > 0.0
+        clock[c, CLOCK_TIME] += T
+        clock[c, CLOCK_ELASTIC] = out[c, 3]
+        clock[c, CLOCK_KINETIC] = out[c, 5]
+        clock[c, CLOCK_VMAX] = out[c, 7]
+        clock[c, CLOCK_BUDGET] = budget[c]
+        flags[c, FLAG_SUMMARY] = 1
+        hits = 0
+        for e in range(cap_hits.shape[1]):
+            hits += cap_hits[c, e]
+        flags[c, FLAG_CAP_HITS] = hits
+        for a in range(force_sum.shape[1]):
+            contact_force[c, a] = force_sum[c, a] / n_sub[c]
+        check[c] = status[c, _TANGLED] != 0 or (flags[c, FLAG_TOUCHING] != 0 and not touching[c])
+
+
+# _plan calls the stepping module's kernels: keyed on its source too.
+tie_cache_to_callees(_plan, _stepping_module)

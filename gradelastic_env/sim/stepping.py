@@ -156,6 +156,7 @@ def travel_bound(voxel_size: float, manipulator) -> float:
     return TRAVEL_FRACTION * min(manipulator.radius, voxel_size)
 
 
+@njit(cache=True)
 def energy_input(mass_total: float, gravity_norm: float, extent: float,
                  manipulator_speed: float, T: float, vmax: float,
                  body_kinetic: bool = True) -> float:
@@ -164,36 +165,37 @@ def energy_input(mass_total: float, gravity_norm: float, extent: float,
     of the fastest vertex ``vmax`` and the manipulator's max speed, ``L`` the body's
     ``extent``. ``body_kinetic=False``: ``v_max`` is the manipulator's speed only (for
     the accumulated budget, which must not grow with the body's own speed: that would
-    let a blow-up raise its own limit)."""
-    v = np.maximum(vmax, manipulator_speed)  # elementwise: vmax may be one per copy
+    let a blow-up raise its own limit). (This and the next two are kernels so that a
+    world and a batch's per-copy loop share one compiled arithmetic.)"""
+    v = max(vmax, manipulator_speed)
     vk = v if body_kinetic else manipulator_speed
     g = gravity_norm
     return mass_total * (0.5 * vk * vk + g * (extent + v * T + 0.5 * g * T * T))
 
 
-def guard_limit(energy_blowup: float, collapse_energy: float, e0, k0, input_now, input_budget,
-                budget, fresh):
+@njit(cache=True)
+def guard_limit(energy_blowup: float, collapse_energy: float, e0: float, k0: float,
+                input_now: float, input_budget: float, budget: float, fresh: bool):
     """``(limit, budget)`` of the energy guard for one control step (see the module),
     from the elastic and kinetic energy at its start ``e0, k0``, what gravity and the
     manipulator can add (:func:`energy_input`: ``input_now`` with the body's own
     speed, ``input_budget`` without it), the budget so far and ``fresh`` (the state was
-    set from outside: the budget starts anew). Scalars or one value per copy of a
-    batch, elementwise; a non-finite start gives the limit -1 (the kernel stops)."""
+    set from outside: the budget starts anew). A non-finite start gives the limit -1
+    (the kernel stops at once)."""
     scale = e0 + k0 + collapse_energy + input_now
-    budget = np.where(fresh, scale, np.minimum(budget + input_budget, scale))
-    limit = np.where(np.isfinite(e0 + k0), energy_blowup * budget, -1.0)
+    budget = scale if fresh else min(budget + input_budget, scale)
+    limit = energy_blowup * budget if math.isfinite(e0 + k0) else -1.0
     return limit, budget
 
 
-def substeps_to_travel(T: float, speed, travel: float):
+@njit(cache=True)
+def substeps_to_travel(T: float, speed: float, travel: float) -> int:
     """Sub-steps that keep a vertex at ``speed`` within ``travel`` per sub-step over
     ``T`` seconds (1 when it already is, or when the speed is not finite: that is
-    the divergence checks' to report); 5% more for the speed-up ahead. Scalar or one
-    per copy, elementwise."""
-    speed = np.asarray(speed, dtype=np.float64)
-    moving = (speed * T > travel) & np.isfinite(speed)
-    n = np.ceil(1.05 * np.where(moving, speed, 0.0) * T / travel)
-    return np.where(moving, n, 1.0).astype(np.int64)
+    the divergence checks' to report); 5% more for the speed-up ahead."""
+    if not (speed * T > travel and math.isfinite(speed)):
+        return 1
+    return int(math.ceil(1.05 * speed * T / travel))
 
 
 @njit(cache=True)

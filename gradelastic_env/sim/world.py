@@ -95,9 +95,13 @@ SELF_CONTACT_EXCLUDE = 0.5
 # overflows, tangled (the flag of gradelastic_env.sim.tangled rides along).
 _VALID, _COUNT, _OVERFLOW, _TANGLED = 0, 1, 2, 3
 
-# The step's bookkeeping of a world (see World._allocate): index of each value.
-_CLOCK = {"time": 0, "elastic": 1, "kinetic": 2, "vmax": 3, "budget": 4}
-_FLAGS = {"summary": 0, "touching": 1, "cap_hits": 2}
+# The step's bookkeeping of a world (see World._allocate): index of each value
+# (module constants, so a batch's kernels can read them).
+CLOCK_TIME, CLOCK_ELASTIC, CLOCK_KINETIC, CLOCK_VMAX, CLOCK_BUDGET = 0, 1, 2, 3, 4
+FLAG_SUMMARY, FLAG_TOUCHING, FLAG_CAP_HITS = 0, 1, 2
+_CLOCK = {"time": CLOCK_TIME, "elastic": CLOCK_ELASTIC, "kinetic": CLOCK_KINETIC,
+          "vmax": CLOCK_VMAX, "budget": CLOCK_BUDGET}
+_FLAGS = {"summary": FLAG_SUMMARY, "touching": FLAG_TOUCHING, "cap_hits": FLAG_CAP_HITS}
 
 
 class World(WorldBase):
@@ -673,7 +677,7 @@ class World(WorldBase):
                                     self._energy_input(T, vmax0),
                                     self._energy_input(T, vmax0, False), self._budget,
                                     summary is None)
-        return float(limit), float(budget), vmax0
+        return limit, budget, vmax0
 
     # --- stepping --------------------------------------------------------------------
 
@@ -754,7 +758,7 @@ class World(WorldBase):
 
     def _substeps_to_travel(self, T: float, speed: float) -> int:
         """Sub-steps that keep a vertex at ``speed`` within the travel bound."""
-        return int(substeps_to_travel(T, speed, self._travel))
+        return substeps_to_travel(T, speed, self._travel)
 
     def _check_diverged(self, limit, n_sub, dt, done, energy, end_energy, finite) -> None:
         """Roll back and raise :class:`SimulationDiverged` if the step failed."""
