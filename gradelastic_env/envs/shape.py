@@ -93,7 +93,7 @@ def _raster(loops: list[np.ndarray], centre: np.ndarray, half: float) -> np.ndar
     for loop in loops:
         img.paste(0, (0, 0, RASTER, RASTER))
         pix = (loop - centre + half) * scale
-        draw.polygon([tuple(p) for p in pix], fill=1)
+        draw.polygon(pix.ravel().tolist(), fill=1)  # x0, y0, x1, y1, ...: one list, not pairs
         acc ^= np.asarray(img, dtype=bool)
     return acc
 
