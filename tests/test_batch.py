@@ -2,6 +2,7 @@
 worlds, through the common path and every rare one (a fast body's re-planned step,
 a divergence, a tangled copy's relaxation), and an inactive copy is left alone."""
 
+import numba
 import numpy as np
 import pytest
 
@@ -55,8 +56,19 @@ def _drive(batch, singles, rng, steps):
         _same(batch, singles)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("plastic", [False, True])
-def test_copies_evolve_as_single_worlds(plastic):
+def test_copies_evolve_as_single_worlds(plastic, threads):
+    """On one thread (the serial kernel) and on two (copies dealt out in turn)."""
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        _copies_evolve_as_single_worlds(plastic)
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _copies_evolve_as_single_worlds(plastic):
     batch, singles = _pair(3, plastic=plastic)
     rng = np.random.default_rng(1)
     for c, w in enumerate(singles):  # each copy its own start

@@ -79,7 +79,7 @@ def test_fused_kernels_are_keyed_on_their_callees_sources():
     for kernel, callees in ((advance.advance, {"elastic.py", "contact.py", "self_contact.py"}),
                             (advance.advance_parallel, {"elastic.py", "contact.py", "self_contact.py"}),
                             (advance._elements, {"elastic.py"}),
-                            (advance.advance_batch, {"elastic.py", "contact.py"}),
+                            (advance.advance_batch_parallel, {"elastic.py", "contact.py"}),
                             (batch._plan, {"stepping.py"}),
                             (baselines._advance, {"contact.py", "elastic.py"})):
         stamp = cache_stamp(kernel)

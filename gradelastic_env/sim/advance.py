@@ -60,7 +60,7 @@ from .numba_cache import tie_cache_to_callees
 from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
 from .tangled import SHARED_ROTATION_ITERATIONS, shared_rotations
 
-__all__ = ["advance", "advance_parallel", "advance_batch"]
+__all__ = ["advance", "advance_parallel", "advance_batch", "advance_batch_parallel"]
 
 
 @njit(cache=True)
@@ -270,20 +270,11 @@ def advance_parallel(n_sub, dt, energy_limit, state, body, material, surrounding
     return _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work)
 
 
-@njit(cache=True, parallel=True)
-def advance_batch(n_sub, dt, energy_limit, active, state, body, material, surroundings,
-                  manipulator, self_contact, work, tangles, out):
-    """:func:`advance` for every copy ``c`` of a batch with ``active[c]``, the copies
-    spread over the threads (``prange``): one call steps them all.
-
-    The bundles are the module's, with a leading copy axis on every array that a
-    world owns (``x (N, V, d)``, ``center (N, d)``, the self-contact lists, the work
-    arrays, ``body_tangled (N, B)``, ...) and the mesh's constant arrays shared;
-    ``n_sub, dt, energy_limit (N,)`` are per copy and ``material``'s creep entry is
-    the creep *rate* (multiplied by each copy's ``dt`` here, as the world does).
-    Copy ``c``'s :func:`advance` sees exactly the arrays and numbers a single world
-    in its state would pass, so it returns the same bits; its 9 results go to
-    ``out[c]`` (as float64). Copies write only their own rows: race-free."""
+@njit(cache=True)
+def _advance_copies(first, step, n_sub, dt, energy_limit, active, state, body, material,
+                    surroundings, manipulator, self_contact, work, tangles, out):
+    """:func:`advance` for the copies ``first, first + step, ...`` of a batch (see
+    :func:`advance_batch`)."""
     x, v, rot, q = state
     damping, volume_stiffness, plastic, yield_strain, creep_rate, cap, max_iter, tol = material
     has_manip, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum = (
@@ -292,7 +283,7 @@ def advance_batch(n_sub, dt, energy_limit, active, state, body, material, surrou
      reference, candidates, status, thickness, margin, exclude) = self_contact
     entry_force, elem_energy, rot_scratch, cap_hits = work
     element_body, body_tangled, body_first, rotation_sums = tangles
-    for c in prange(x.shape[0]):
+    for c in range(first, x.shape[0], step):
         if not active[c]:
             continue
         r = advance(
@@ -306,7 +297,7 @@ def advance_batch(n_sub, dt, energy_limit, active, state, body, material, surrou
              keys[c], reference[c], candidates[c], status[c], thickness, margin, exclude),
             (entry_force[c], elem_energy[c], rot_scratch[c], cap_hits[c]),
             (element_body, body_tangled[c], body_first, rotation_sums[c]))
-        out[c, 0] = r[0]
+        out[c, 0] = r[0]  # (a heterogeneous tuple: no loop over it)
         out[c, 1] = r[1]
         out[c, 2] = r[2]
         out[c, 3] = r[3]
@@ -317,9 +308,40 @@ def advance_batch(n_sub, dt, energy_limit, active, state, body, material, surrou
         out[c, 8] = r[8]
 
 
+@njit(cache=True)
+def advance_batch(n_sub, dt, energy_limit, active, state, body, material, surroundings,
+                  manipulator, self_contact, work, tangles, out):
+    """:func:`advance` for every copy ``c`` of a batch with ``active[c]``, one after
+    the other (:func:`advance_batch_parallel` spreads them over the threads).
+
+    The bundles are the module's, with a leading copy axis on every array that a
+    world owns (``x (N, V, d)``, ``center (N, d)``, the self-contact lists, the work
+    arrays, ``body_tangled (N, B)``, ...) and the mesh's constant arrays shared;
+    ``n_sub, dt, energy_limit (N,)`` are per copy and ``material``'s creep entry is
+    the creep *rate* (multiplied by each copy's ``dt`` here, as the world does).
+    Copy ``c``'s :func:`advance` sees exactly the arrays and numbers a single world
+    in its state would pass, so it returns the same bits; its 9 results go to
+    ``out[c]`` (as float64)."""
+    _advance_copies(0, 1, n_sub, dt, energy_limit, active, state, body, material,
+                    surroundings, manipulator, self_contact, work, tangles, out)
+
+
+@njit(cache=True, parallel=True)
+def advance_batch_parallel(n_sub, dt, energy_limit, active, state, body, material,
+                           surroundings, manipulator, self_contact, work, tangles, out, threads):
+    """:func:`advance_batch` with the copies dealt out to ``threads`` threads in turn
+    (thread ``t`` takes copies ``t, t + threads, ...``: copies that reset or touch the
+    manipulator, and so cost less or more, spread evenly). Copies write only their
+    own rows: race-free, and each copy's bits are the serial path's."""
+    for t in prange(threads):
+        _advance_copies(t, threads, n_sub, dt, energy_limit, active, state, body, material,
+                        surroundings, manipulator, self_contact, work, tangles, out)
+
+
 # Every kernel here calls the other modules' kernels (directly or through the
 # pieces above), so every one is keyed on their sources too.
 for _kernel in (_mode, _share_rotation, _elements, _vertices, _end_energy, _manipulator_contact,
-                _contacts, _max_speed, _summary, advance, advance_parallel, advance_batch):
+                _contacts, _max_speed, _summary, advance, advance_parallel, _advance_copies,
+                advance_batch, advance_batch_parallel):
     tie_cache_to_callees(_kernel, _elastic_module, _contact_module, _self_contact_module,
                          _tangled_module)

@@ -3,8 +3,9 @@
 :class:`WorldBatch` holds N :class:`~gradelastic_env.sim.world.World` copies of one
 scene (the same mesh and settings, each its own state) whose arrays are rows of
 stacked arrays (``x (N, V, d)``, ...), so that
-:func:`~gradelastic_env.sim.advance.advance_batch` steps every copy in one call,
-spread over the threads. Each copy's kernel sees exactly what its world would pass
+:func:`~gradelastic_env.sim.advance.advance_batch_parallel` steps every copy in one
+call, spread over the threads (``numba.set_num_threads``; one thread or one copy:
+:func:`~gradelastic_env.sim.advance.advance_batch`, the same kernel without threads). Each copy's kernel sees exactly what its world would pass
 on its own, so a copy evolves bit for bit as a single world does.
 
 The batch runs the common case of :meth:`World.step` for all copies at once: the
@@ -24,11 +25,11 @@ import copy
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import get_num_threads, njit
 
 from . import checks
 from . import stepping as _stepping_module
-from .advance import advance_batch
+from .advance import advance_batch, advance_batch_parallel
 from .numba_cache import tie_cache_to_callees
 from .state import SimulationDiverged
 from .stepping import energy_input, guard_limit, substeps_to_travel
@@ -199,9 +200,14 @@ class WorldBatch:
         s["force_sum"].fill(0.0)
         s["rot_cap_hits"].fill(0)
         out = self._out
-        advance_batch(n_sub, dt, limit, active, self._state, w0._body, self._material(),
-                      w0._surroundings(), self._manipulator, self._self_contact, self._work,
-                      self._tangles, out)
+        args = (n_sub, dt, limit, active, self._state, w0._body, self._material(),
+                w0._surroundings(), self._manipulator, self._self_contact, self._work,
+                self._tangles, out)
+        threads = min(get_num_threads(), n)
+        if threads > 1:
+            advance_batch_parallel(*args, threads)
+        else:  # no thread start-up for one copy or one thread
+            advance_batch(*args)
         redo, touching, check = self._redo, self._touching, self._check
         contact_force = np.zeros((n, w0.dim))
         _finish(T, w0._travel, active, n_sub, dt, limit, budget, out, status, clock, flags,
