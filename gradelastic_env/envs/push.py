@@ -106,7 +106,9 @@ class PushEnv(TabletopEnv):
     - v0: initial version. Since: ``poisson``, a goal blend that added energy, was
       replaced by ``volume_stiffness``, a volume energy; ``info["mesh"]``, a string,
       left ``info`` for ``repr``; ``max_substeps`` bounds the sub-steps of a step,
-      which follow the body's speed (``info["substeps"]`` is the step's own).
+      which follow the body's speed (``info["substeps"]`` is the step's own);
+      ``gymnasium.make_vec`` gives the native batch (``PushVectorEnv``, the same bits
+      as a ``SyncVectorEnv`` of this env).
     """
 
     scene_name = "push"

@@ -196,7 +196,8 @@ class ShapeEnv(TabletopEnv):
       family also held ``ellipse_1.4`` and ``squeeze_0.7``). Since: ``poisson``, a
       goal blend that added energy, was replaced by ``volume_stiffness``, a volume
       energy; ``info["target"]`` (a name) became ``info["target_index"]``;
-      ``max_substeps`` as in Push-v0.
+      ``max_substeps`` and the native ``gymnasium.make_vec`` batch
+      (``ShapeVectorEnv``) as in Push-v0.
     """
 
     scene_name = "shape"
