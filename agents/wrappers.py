@@ -13,6 +13,16 @@ action is read, never the environment's dynamics, reward or success test.
   at reset. Besides the rotated body outline it gives the per-direction
   "excess" (body radius minus target radius at 16 angles), i.e. where the body
   still sticks out of the target and must be pressed in.
+
+Each comes in two forms sharing one batch-first transform
+(:class:`GoalFrameTransform`, :class:`ShapeFrameTransform`: observations of
+shape ``(B, n)``, actions ``(B, 2)``): the single-env ``gym.Wrapper``
+(:data:`WRAPPERS`, a batch of one) and the ``gymnasium.vector.VectorWrapper``
+over a vector env (:data:`VECTOR_WRAPPERS`, a batch of its copies; e.g. the native
+batch, whose copies cannot be wrapped one by one). The vector form follows the
+vector env's autoreset mode (``NEXT_STEP``, ``SAME_STEP``, whose
+``infos["final_obs"]`` it transforms in the finished episode's frame, or
+``DISABLED`` with ``reset(options={"reset_mask": ...})``).
 """
 
 from __future__ import annotations
@@ -20,11 +30,251 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorWrapper
+from gymnasium.vector.utils import batch_space
 
-__all__ = ["GoalFrame", "ShapeFrame", "WRAPPERS", "apply_wrappers"]
+__all__ = ["GoalFrame", "ShapeFrame", "GoalFrameVector", "ShapeFrameVector",
+           "GoalFrameTransform", "ShapeFrameTransform", "WRAPPERS", "VECTOR_WRAPPERS",
+           "apply_wrappers", "apply_vector_wrappers"]
 
 
-class GoalFrame(gym.Wrapper):
+def _rotate(cos, sin, v):
+    """``R v`` for ``R = [[cos, sin], [-sin, cos]]`` (world -> frame) per row:
+    ``cos``, ``sin`` of shape ``(B,)``, ``v`` of shape ``(B, 2)`` or ``(B, K, 2)``."""
+    if v.ndim == 3:
+        cos, sin = cos[:, None], sin[:, None]
+    x, y = v[..., 0], v[..., 1]
+    return np.stack([cos * x + sin * y, -sin * x + cos * y], axis=-1)
+
+
+def _unrotate(cos, sin, v):
+    """``R^T v`` (frame -> world) per row."""
+    x, y = v[..., 0], v[..., 1]
+    return np.stack([cos * x - sin * y, sin * x + cos * y], axis=-1)
+
+
+class _FrameTransform:
+    """Batch-first state and transforms of one agent-side frame for ``num_envs`` copies.
+
+    ``start(obs, rows)``: copies ``rows`` begin an episode with raw observations
+    ``obs`` (one row each); ``observe(obs, rows)``: the transformed observations
+    of those copies (float32), remembering what the next action needs;
+    ``act(actions)``: the env's actions (float32, one row a copy) for the policy's.
+    ``rows`` are copy indices (``None``: all).
+    """
+
+    observation_space: spaces.Box
+
+    def __init__(self, raw_space: spaces.Box, num_envs: int):
+        self.num_envs = num_envs
+
+    def _rows(self, rows):
+        return np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.intp)
+
+    def _actions(self, actions) -> np.ndarray:
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be an array of shape ({self.num_envs}, 2), "
+                             f"got {actions!r}") from None
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got shape {a.shape}")
+        return a
+
+    def start(self, obs: np.ndarray, rows=None) -> None:
+        pass
+
+    def observe(self, obs: np.ndarray, rows=None) -> np.ndarray:
+        raise NotImplementedError
+
+    def act(self, actions) -> np.ndarray:
+        raise NotImplementedError
+
+
+class GoalFrameTransform(_FrameTransform):
+    """The ``goal_frame`` transform (see :class:`GoalFrame`), batch-first."""
+
+    def __init__(self, raw_space: spaces.Box, num_envs: int):
+        super().__init__(raw_space, num_envs)
+        self._s2 = raw_space.shape[0] - 10  # 2 S surface coordinates
+        self.observation_space = spaces.Box(-2.0, 2.0, shape=(13 + self._s2,), dtype=np.float32)
+        self._cos = np.ones(num_envs)
+        self._sin = np.zeros(num_envs)
+
+    def observe(self, obs, rows=None):
+        rows = self._rows(rows)
+        s2 = self._s2
+        surface = obs[:, :s2].reshape(len(obs), -1, 2)
+        m, mv, c, cv, g = (obs[:, s2 + 2 * i: s2 + 2 * i + 2].astype(np.float64) for i in range(5))
+        d = g - c
+        dist = np.hypot(d[:, 0], d[:, 1])
+        far = dist > 1e-9
+        safe = np.where(far, dist, 1.0)
+        cos = np.where(far, d[:, 0] / safe, 1.0)
+        sin = np.where(far, d[:, 1] / safe, 0.0)
+        self._cos[rows], self._sin[rows] = cos, sin
+        out = np.concatenate([
+            _rotate(cos, sin, m - c), _rotate(cos, sin, mv), _rotate(cos, sin, cv), dist[:, None],
+            c, cos[:, None], sin[:, None], _rotate(cos, sin, c),
+            _rotate(cos, sin, surface - c[:, None]).reshape(len(obs), -1),
+        ], axis=1)
+        return np.clip(out, -2.0, 2.0).astype(np.float32)
+
+    def act(self, actions):
+        return _unrotate(self._cos, self._sin, self._actions(actions)).astype(np.float32)
+
+
+SHAPE_ANGLES = 16
+
+
+def _polar_radius(points: np.ndarray, n: int = SHAPE_ANGLES) -> np.ndarray:
+    """Radius of closed outlines around the origin at ``n`` angles ``2 pi k / n``
+    (interpolated over the points sorted by angle), one row per outline:
+    ``points`` of shape ``(B, K, 2)``, the result ``(B, n)``."""
+    grid = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    out = np.empty((len(points), n))
+    for b, p in enumerate(points):
+        ang = np.arctan2(p[:, 1], p[:, 0])
+        r = np.hypot(p[:, 0], p[:, 1])
+        order = np.argsort(ang)
+        ang, r = ang[order], r[order]
+        out[b] = np.interp(grid, np.concatenate([ang - 2 * np.pi, ang, ang + 2 * np.pi]),
+                           np.concatenate([r, r, r]))
+    return out
+
+
+class ShapeFrameTransform(_FrameTransform):
+    """The ``shape_frame`` transform (see :class:`ShapeFrame`), batch-first."""
+
+    radius_scale = 4.0
+
+    def __init__(self, raw_space: spaces.Box, num_envs: int):
+        super().__init__(raw_space, num_envs)
+        self._s2 = raw_space.shape[0] - 8 - 64  # 2 S surface coordinates (the target is 32 points)
+        size = 12 + 2 * SHAPE_ANGLES + self._s2
+        self.observation_space = spaces.Box(-2.0, 2.0, shape=(size,), dtype=np.float32)
+        self._cos = np.ones(num_envs)
+        self._sin = np.zeros(num_envs)
+        self._target_r = np.zeros((num_envs, SHAPE_ANGLES))
+        self._last = np.zeros((num_envs, raw_space.shape[0]), dtype=np.float64)
+
+    def _split(self, obs):
+        s2 = self._s2
+        surface = obs[:, :s2].reshape(len(obs), -1, 2).astype(np.float64)
+        m, mv, c, cv = (obs[:, s2 + 2 * i: s2 + 2 * i + 2].astype(np.float64) for i in range(4))
+        target = obs[:, s2 + 8:].reshape(len(obs), -1, 2).astype(np.float64)
+        return surface, m, mv, c, cv, target
+
+    def start(self, obs, rows=None):
+        rows = self._rows(rows)
+        _, _, _, c, _, target = self._split(obs)
+        rel = target - c[:, None]
+        _, evecs = np.linalg.eigh(np.matmul(rel.transpose(0, 2, 1), rel))
+        u = evecs[:, :, 0]  # narrow direction
+        proj = np.einsum("bki,bi->bk", rel, u)
+        u = np.where((np.sum(proj ** 3, axis=1) < 0)[:, None], -u, u)
+        cos, sin = u[:, 0], u[:, 1]
+        self._cos[rows], self._sin[rows] = cos, sin
+        self._target_r[rows] = _polar_radius(_rotate(cos, sin, rel))
+
+    def observe(self, obs, rows=None):
+        rows = self._rows(rows)
+        surface, m, mv, c, cv, _ = self._split(obs)
+        self._last[rows] = obs
+        cos, sin, target_r = self._cos[rows], self._sin[rows], self._target_r[rows]
+        body = _rotate(cos, sin, surface - c[:, None])
+        k = self.radius_scale
+        out = np.concatenate([
+            _rotate(cos, sin, m - c), _rotate(cos, sin, mv), _rotate(cos, sin, cv), c,
+            cos[:, None], sin[:, None], _rotate(cos, sin, c),
+            k * (_polar_radius(body) - target_r), k * target_r, body.reshape(len(obs), -1),
+        ], axis=1)
+        return np.clip(out, -2.0, 2.0).astype(np.float32)
+
+    def act(self, actions):
+        a = self._actions(actions)
+        _, m, _, c, _, _ = self._split(self._last)
+        d = m - c
+        dist = np.hypot(d[:, 0], d[:, 1])
+        far = dist > 1e-9
+        safe = np.where(far, dist, 1.0)[:, None]
+        e_in = np.where(far[:, None], -d / safe, np.array([1.0, 0.0]))
+        e_around = np.stack([e_in[:, 1], -e_in[:, 0]], axis=1)  # counter-clockwise round the body
+        return (a[:, :1] * e_in + a[:, 1:] * e_around).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------
+# the two forms: a single env (a batch of one) and a vector env
+# ---------------------------------------------------------------------------------
+
+
+class _SingleFrame(gym.Wrapper):
+    transform: type[_FrameTransform]
+
+    def __init__(self, env):
+        super().__init__(env)
+        self._frame = self.transform(env.observation_space, 1)
+        self.observation_space = self._frame.observation_space
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        batch = np.asarray(obs)[None]
+        self._frame.start(batch)
+        return self._frame.observe(batch)[0], info
+
+    def step(self, action):
+        a = np.asarray(action)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got shape {a.shape}")
+        obs, reward, terminated, truncated, info = self.env.step(self._frame.act(a[None])[0])
+        return self._frame.observe(np.asarray(obs)[None])[0], reward, terminated, truncated, info
+
+
+class _VectorFrame(VectorWrapper):
+    transform: type[_FrameTransform]
+
+    def __init__(self, env):
+        super().__init__(env)
+        self._frame = self.transform(env.single_observation_space, env.num_envs)
+        self.single_observation_space = self._frame.observation_space
+        self.observation_space = batch_space(self.single_observation_space, env.num_envs)
+        mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        self._mode = AutoresetMode(mode)
+        self._autoreset = np.zeros(env.num_envs, dtype=bool)
+
+    def reset(self, *, seed=None, options=None):
+        mask = None if options is None else options.get("reset_mask")
+        rows = None if mask is None else np.flatnonzero(mask)
+        obs, info = self.env.reset(seed=seed, options=options)
+        obs = np.asarray(obs)
+        self._frame.start(obs if rows is None else obs[rows], rows)
+        self._autoreset[slice(None) if rows is None else rows] = False
+        return self._frame.observe(obs), info
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self.env.step(self._frame.act(actions))
+        obs = np.asarray(obs)
+        if self._mode == AutoresetMode.NEXT_STEP:
+            restarted = np.flatnonzero(self._autoreset)  # these copies were reset, not stepped
+        elif self._mode == AutoresetMode.SAME_STEP:
+            restarted = np.flatnonzero(np.asarray(terminated) | np.asarray(truncated))
+            if "final_obs" in info and len(restarted):
+                # the finished episodes' last observations, in their own frame
+                final = np.stack([np.asarray(info["final_obs"][i]) for i in restarted])
+                seen = self._frame.observe(final, restarted)
+                info = dict(info)
+                info["final_obs"] = np.full(self.num_envs, None, dtype=object)
+                for row, i in enumerate(restarted):
+                    info["final_obs"][i] = seen[row]
+        else:  # DISABLED: the caller resets (reset_mask)
+            restarted = np.zeros(0, dtype=np.intp)
+        if len(restarted):
+            self._frame.start(obs[restarted], restarted)
+        self._autoreset = np.asarray(terminated) | np.asarray(truncated)
+        return self._frame.observe(obs), reward, terminated, truncated, info
+
+
+class GoalFrame(_SingleFrame):
     """Push-v0 observation and action in the body-to-goal frame.
 
     Observation (float32, in ``[-2, 2]``; positions in arena units, velocities
@@ -45,54 +295,10 @@ class GoalFrame(gym.Wrapper):
     Action: ``(ax, ay)`` in the push frame; the env receives ``R^T a``.
     """
 
-    def __init__(self, env):
-        super().__init__(env)
-        n = env.observation_space.shape[0]
-        self._s2 = n - 10  # 2 S surface coordinates
-        self.observation_space = spaces.Box(-2.0, 2.0, shape=(13 + self._s2,), dtype=np.float32)
-        self._rot = np.eye(2)
-
-    def _transform(self, obs):
-        s2 = self._s2
-        surface = obs[:s2].reshape(-1, 2)
-        m, mv, c, cv, g = (obs[s2 + 2 * i: s2 + 2 * i + 2].astype(np.float64) for i in range(5))
-        d = g - c
-        dist = float(np.hypot(*d))
-        cos, sin = (d / dist) if dist > 1e-9 else (1.0, 0.0)
-        rot = np.array([[cos, sin], [-sin, cos]])  # world -> push frame
-        self._rot = rot
-        out = np.concatenate([
-            rot @ (m - c), rot @ mv, rot @ cv, [dist], c, [cos, sin], rot @ c,
-            ((surface - c) @ rot.T).ravel(),
-        ])
-        return np.clip(out, -2.0, 2.0).astype(np.float32)
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        return self._transform(obs), info
-
-    def step(self, action):
-        world = self._rot.T @ np.asarray(action, dtype=np.float64)
-        obs, reward, terminated, truncated, info = self.env.step(world.astype(np.float32))
-        return self._transform(obs), reward, terminated, truncated, info
+    transform = GoalFrameTransform
 
 
-SHAPE_ANGLES = 16
-
-
-def _polar_radius(points: np.ndarray, n: int = SHAPE_ANGLES) -> np.ndarray:
-    """Radius of a closed outline around the origin at ``n`` angles ``2 pi k / n``
-    (interpolated over the points sorted by angle)."""
-    ang = np.arctan2(points[:, 1], points[:, 0])
-    r = np.hypot(points[:, 0], points[:, 1])
-    order = np.argsort(ang)
-    ang, r = ang[order], r[order]
-    ang = np.concatenate([ang - 2 * np.pi, ang, ang + 2 * np.pi])
-    r = np.concatenate([r, r, r])
-    return np.interp(np.linspace(0.0, 2 * np.pi, n, endpoint=False), ang, r)
-
-
-class ShapeFrame(gym.Wrapper):
+class ShapeFrame(_SingleFrame):
     """Shape-v0 observation and action in the target's frame.
 
     At reset the target outline (relative to the body's centre) fixes a rotation
@@ -123,70 +329,32 @@ class ShapeFrame(gym.Wrapper):
     the world frame (and clips it to its action box as always).
     """
 
-    radius_scale = 4.0
+    transform = ShapeFrameTransform
 
-    def __init__(self, env):
-        super().__init__(env)
-        n = env.observation_space.shape[0]
-        self._s2 = n - 8 - 64  # 2 S surface coordinates (the target is 32 points)
-        size = 12 + 2 * SHAPE_ANGLES + self._s2
-        self.observation_space = spaces.Box(-2.0, 2.0, shape=(size,), dtype=np.float32)
-        self._rot = np.eye(2)
-        self._cos_sin = np.array([1.0, 0.0])
-        self._target_r = np.zeros(SHAPE_ANGLES)
 
-    def _split(self, obs):
-        s2 = self._s2
-        surface = obs[:s2].reshape(-1, 2).astype(np.float64)
-        m, mv, c, cv = (obs[s2 + 2 * i: s2 + 2 * i + 2].astype(np.float64) for i in range(4))
-        target = obs[s2 + 8:].reshape(-1, 2).astype(np.float64)
-        return surface, m, mv, c, cv, target
+class GoalFrameVector(_VectorFrame):
+    """:class:`GoalFrame` over every copy of a vector env (the same transform)."""
 
-    def _set_frame(self, obs):
-        _, _, _, c, _, target = self._split(obs)
-        rel = target - c
-        evals, evecs = np.linalg.eigh(rel.T @ rel)
-        u = evecs[:, 0]  # narrow direction
-        if np.sum((rel @ u) ** 3) < 0:
-            u = -u
-        self._cos_sin = u
-        self._rot = np.array([[u[0], u[1]], [-u[1], u[0]]])  # world -> target frame
-        self._target_r = _polar_radius(rel @ self._rot.T)
+    transform = GoalFrameTransform
 
-    def _transform(self, obs):
-        surface, m, mv, c, cv, _ = self._split(obs)
-        rot = self._rot
-        body = (surface - c) @ rot.T
-        k = self.radius_scale
-        out = np.concatenate([
-            rot @ (m - c), rot @ mv, rot @ cv, c, self._cos_sin, rot @ c,
-            k * (_polar_radius(body) - self._target_r), k * self._target_r, body.ravel(),
-        ])
-        return np.clip(out, -2.0, 2.0).astype(np.float32)
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._set_frame(obs)
-        self._last = obs
-        return self._transform(obs), info
+class ShapeFrameVector(_VectorFrame):
+    """:class:`ShapeFrame` over every copy of a vector env (the same transform)."""
 
-    def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
-        _, m, _, c, _, _ = self._split(self._last)
-        d = m - c
-        dist = float(np.hypot(*d))
-        e_in = -d / dist if dist > 1e-9 else np.array([1.0, 0.0])
-        e_around = np.array([e_in[1], -e_in[0]])  # counter-clockwise round the body
-        world = a[0] * e_in + a[1] * e_around
-        obs, reward, terminated, truncated, info = self.env.step(world.astype(np.float32))
-        self._last = obs
-        return self._transform(obs), reward, terminated, truncated, info
+    transform = ShapeFrameTransform
 
 
 WRAPPERS = {"goal_frame": GoalFrame, "shape_frame": ShapeFrame}
+VECTOR_WRAPPERS = {"goal_frame": GoalFrameVector, "shape_frame": ShapeFrameVector}
 
 
 def apply_wrappers(env, names):
     for name in names or ():
         env = WRAPPERS[name](env)
     return env
+
+
+def apply_vector_wrappers(venv, names):
+    for name in names or ():
+        venv = VECTOR_WRAPPERS[name](venv)
+    return venv
