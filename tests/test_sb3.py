@@ -181,6 +181,20 @@ def test_copies_attributes_and_methods():
     ours.close()
 
 
+def test_copies_are_reached_under_vector_wrappers():
+    venv = SB3VecEnv(gym.vector.VectorWrapper(make_vector_env(
+        "GradElastic/Push-v0", 2, "sync", render_mode="rgb_array")))
+    assert venv.render_mode == "rgb_array"
+    venv.reset()
+    assert len(venv.env_method("body_centre")) == 2 and len(venv.get_images()) == 2
+    with pytest.raises(AttributeError, match="indices=None first"):
+        venv.set_attr("label", "z", indices=[0])  # the other copy has no value to keep
+    venv.set_attr("label", "y")
+    venv.set_attr("label", "z", indices=[0])
+    assert venv.get_attr("label") == ["z", "y"]
+    venv.close()
+
+
 def test_native_entry_point_is_used_when_registered():
     """An id with a vector entry point gets it, with autoreset_mode as a plain keyword
     (vector_kwargs are forbidden there); one without gets sync."""

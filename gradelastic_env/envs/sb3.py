@@ -31,9 +31,10 @@ without stepping the other copies twice. :func:`make_sb3_vec_env` asks for
 ``SAME_STEP``.
 
 ``get_attr`` and ``set_attr`` go through the vector env's own ``get_attr`` /
-``set_attr`` (per copy, a subset of ``indices`` read from or written back into
-the values of all copies); ``env_method`` through its ``call``, which calls
-every copy, so it takes ``indices`` of all copies only (a subset raises
+``set_attr`` (the innermost vector env's, under any ``VectorWrapper``; per copy;
+for a subset of ``indices`` the values of all copies are read and written back,
+so the attribute must exist on all); ``env_method`` through its ``call``, which
+calls every copy, so it takes ``indices`` of all copies only (a subset raises
 ``ValueError`` rather than call the method on copies it was not asked to).
 ``env_is_wrapped`` looks at the single envs where the vector env holds them
 (``SyncVectorEnv.envs``); a native batch's copies are unwrapped (its time limit is
@@ -190,6 +191,9 @@ def _build_adapter():
                 raise TypeError(f"SB3VecEnv adapts a gymnasium.vector.VectorEnv, got {type(venv)}")
             self.autoreset_mode = _autoreset_mode(venv)
             self.venv = venv
+            # get_attr / set_attr / call are Sync's, Async's and the native batch's, not
+            # VectorEnv's, and VectorWrapper does not forward them: the innermost has them
+            self._copies = venv if hasattr(venv, "call") else venv.unwrapped
             self.vectorization_mode: str | None = None
             self._actions: np.ndarray | None = None
             super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
@@ -276,7 +280,7 @@ def _build_adapter():
             return [int(i) for i in self._get_indices(indices)]
 
         def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-            values = self.venv.get_attr(attr_name)
+            values = self._copies.get_attr(attr_name)
             return [values[i] for i in self._indices(indices)]
 
         def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
@@ -284,10 +288,17 @@ def _build_adapter():
             if sorted(targets) == list(range(self.num_envs)):
                 values = [value] * self.num_envs
             else:
-                values = list(self.venv.get_attr(attr_name))
+                try:
+                    values = list(self._copies.get_attr(attr_name))
+                except AttributeError as exc:
+                    raise AttributeError(
+                        f"set_attr({attr_name!r}, indices={indices!r}): a gymnasium VectorEnv sets "
+                        "an attribute on all copies at once, so the others keep their values, "
+                        f"and they have none ({exc}); set it with indices=None first"
+                    ) from exc
                 for i in targets:
                     values[i] = value
-            self.venv.set_attr(attr_name, values)
+            self._copies.set_attr(attr_name, values)
 
         def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
             targets = self._indices(indices)
@@ -297,7 +308,7 @@ def _build_adapter():
                     f"a method on all {self.num_envs} copies (VectorEnv.call), not on some; "
                     "call it with indices=None"
                 )
-            results = self.venv.call(method_name, *method_args, **method_kwargs)
+            results = self._copies.call(method_name, *method_args, **method_kwargs)
             return [results[i] for i in targets]
 
         def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
