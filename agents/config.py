@@ -48,7 +48,8 @@ RUN_KEYS: dict[str, tuple[Any, str]] = {
     "wrappers": ([], "agent-side wrappers by name (agents.wrappers.WRAPPERS)"),
     "target_step_ms": (None, "target env step time [ms]; turned into an element budget"),
     "n_envs": (1, "parallel environments"),
-    "vec_env": ("DummyVecEnv", "DummyVecEnv or SubprocVecEnv"),
+    "vec_env": ("native", "native (the env's vector batch through the SB3 adapter), "
+                          "DummyVecEnv or SubprocVecEnv"),
     "normalize": (False, "false, true, or a mapping of VecNormalize keywords"),
     "policy": ("MlpPolicy", "SB3 policy name"),
     "policy_kwargs": ({}, "policy keywords (net_arch, activation_fn by name, ...)"),
@@ -62,7 +63,10 @@ RUN_KEYS: dict[str, tuple[Any, str]] = {
     "log_interval": (1, "SB3 log_interval (rollouts for PPO, episodes for SAC)"),
 }
 
-VEC_ENVS = ("DummyVecEnv", "SubprocVecEnv")
+# native: gym.make_vec with the id's vector entry point (sync while an id registers
+# none) under gradelastic_env.envs.sb3.SB3VecEnv, the wrappers' vector forms, VecMonitor;
+# DummyVecEnv / SubprocVecEnv: SB3's own over single envs, each with Monitor.
+VEC_ENVS = ("native", "DummyVecEnv", "SubprocVecEnv")
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
 
 # Constructor arguments the training script sets itself, or that need Python

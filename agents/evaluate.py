@@ -5,7 +5,10 @@
 
 Rolls out N episodes of the run's environment (its resolved config, so the same
 mesh and scene) with episode ``i`` reset from seed ``S + i``, the trained policy
-seeing observations through the run's VecNormalize statistics. Prints a table
+seeing observations through the run's VecNormalize statistics. Episodes run on one
+single env with the single-env form of the run's wrappers, whatever its
+``vec_env`` (with ``native`` training saw their vector form: the same transform,
+see :mod:`agents.wrappers`). Prints a table
 and, as its last line, a JSON object with ``success_rate``, ``mean_return``,
 ``mean_final_distance`` (Push) or ``mean_final_iou`` (Shape), ``episodes`` and a
 few more; the same object goes to ``RUN_DIR/eval_<policy>.json``. ``--video``

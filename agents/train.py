@@ -7,9 +7,13 @@ Top to bottom: read the YAML config and the overrides (``n_envs=4``,
 ``env_kwargs.element_budget=40``, ``policy_kwargs.net_arch=[64,64]``), validate
 them, fix the element budget (given, or from ``target_step_ms`` by measuring this
 machine), probe the env's speed, build the vectorised and normalised training
-env and an evaluation env, train with checkpoints, an evaluation callback (best
-model), TensorBoard logs and a progress bar, then save the model, the
-VecNormalize statistics, a summary and the learning-curve plot into
+env and an evaluation env (``vec_env: native``, the default: the env's vector
+batch from ``gym.make_vec``, sync while the id registers no vector entry point,
+under :class:`gradelastic_env.envs.sb3.SB3VecEnv` with the wrappers' vector forms
+and a VecMonitor; ``DummyVecEnv`` / ``SubprocVecEnv``: SB3's own over single
+envs), train with checkpoints, an evaluation callback (best model), TensorBoard
+logs and a progress bar, then save the model, the VecNormalize statistics, a
+summary and the learning-curve plot into
 
     runs/<env>__<config>__<seed>__<time>/
 
@@ -77,22 +81,50 @@ def resolve(config_path: str, overrides: list[str], total_timesteps=None, seed=N
     return cfg, env_info
 
 
-def _make_vec(cfg, n_envs, seed, monitor_dir=None, training=True):
+def _make_native(cfg, n_envs, seed, monitor_dir=None, log=None):
+    """The adapter over ``gym.make_vec`` (the vector entry point, or sync while the id
+    registers none), the wrappers' vector forms, and SB3's VecMonitor."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from gradelastic_env.envs.sb3 import make_sb3_vec_env
+
+    from .wrappers import VECTOR_WRAPPERS
+
+    venv = make_sb3_vec_env(cfg["env"], n_envs, seed=seed,
+                            vector_wrappers=[VECTOR_WRAPPERS[w] for w in cfg["wrappers"]],
+                            **cfg["env_kwargs"])
+    if log is not None:
+        if venv.vectorization_mode == "vector_entry_point":
+            log(f"vec_env native: {n_envs} copies in {cfg['env']}'s vector batch (vector entry point)")
+        else:
+            log(f"vec_env native: {cfg['env']} registers no vector entry point; using gymnasium's "
+                f"SyncVectorEnv (vectorization_mode='{venv.vectorization_mode}') under the SB3 adapter")
+    filename = None
+    if monitor_dir is not None:
+        Path(monitor_dir).mkdir(parents=True, exist_ok=True)
+        filename = str(Path(monitor_dir) / "train")  # train.monitor.csv, all copies
+    return VecMonitor(venv, filename=filename, info_keywords=("is_success",))
+
+
+def _make_vec(cfg, n_envs, seed, monitor_dir=None, training=True, log=None):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     from .common import make_env
 
-    vec_cls = SubprocVecEnv if (cfg["vec_env"] == "SubprocVecEnv" and n_envs > 1) else DummyVecEnv
-    venv = make_vec_env(
-        functools.partial(make_env, cfg["env"], wrappers=tuple(cfg["wrappers"])),
-        n_envs=n_envs,
-        seed=seed,
-        env_kwargs=cfg["env_kwargs"],
-        monitor_dir=str(monitor_dir) if monitor_dir else None,
-        monitor_kwargs={"info_keywords": ("is_success",)},
-        vec_env_cls=vec_cls,
-    )
+    if cfg["vec_env"] == "native":
+        venv = _make_native(cfg, n_envs, seed, monitor_dir, log)
+    else:
+        vec_cls = SubprocVecEnv if (cfg["vec_env"] == "SubprocVecEnv" and n_envs > 1) else DummyVecEnv
+        venv = make_vec_env(
+            functools.partial(make_env, cfg["env"], wrappers=tuple(cfg["wrappers"])),
+            n_envs=n_envs,
+            seed=seed,
+            env_kwargs=cfg["env_kwargs"],
+            monitor_dir=str(monitor_dir) if monitor_dir else None,
+            monitor_kwargs={"info_keywords": ("is_success",)},
+            vec_env_cls=vec_cls,
+        )
     norm = cfg["normalize"]
     if norm:
         kw = dict(norm) if isinstance(norm, dict) else {}
@@ -127,7 +159,7 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
     (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     (run_dir / "env_info.json").write_text(json.dumps(env_info, indent=2))
 
-    venv = _make_vec(cfg, cfg["n_envs"], cfg["seed"], monitor_dir=run_dir / "monitor")
+    venv = _make_vec(cfg, cfg["n_envs"], cfg["seed"], monitor_dir=run_dir / "monitor", log=log)
     callbacks = []
     eval_env = None
     n = cfg["n_envs"]
@@ -200,6 +232,8 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
         "train_seconds": wall,
         "train_steps_per_second": model.num_timesteps / wall if wall > 0 else None,
         "interrupted": interrupted,
+        "vec_env": cfg["vec_env"],
+        "vectorization_mode": getattr(venv.unwrapped, "vectorization_mode", None),
         "best_model": str(run_dir / "best" / "best_model.zip") if eval_env is not None else None,
     }
     (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2))

@@ -182,3 +182,30 @@ def test_shape_frame_reads_the_action_relative_to_the_body():
     m2 = base.world.manipulator_position - base.body_centre()
     assert m0[0] * m2[1] - m0[1] * m2[0] > 0
 
+
+
+def test_native_vec_env_trains_the_same_model_as_dummy_vec_env(tmp_path, capsys):
+    """vec_env: native (the SB3 adapter over gym.make_vec, the wrappers' vector forms,
+    VecMonitor) and DummyVecEnv (single envs, single wrappers, Monitor) see the same
+    observations from the same seeds, so PPO learns the same parameters."""
+    import torch
+    from stable_baselines3 import PPO
+
+    common = ("n_envs=2", "wrappers=[goal_frame]", "eval_freq=0", "checkpoint_freq=0",
+              "--total-timesteps", "128")
+    native = _train(tmp_path, "native", "vec_env=native", *common)
+    out = capsys.readouterr().out
+    assert "vec_env native" in out and "vectorization_mode='sync'" in out  # no entry point yet
+    summary = json.loads((native / "train_summary.json").read_text())
+    assert summary["vec_env"] == "native" and summary["vectorization_mode"] == "sync"
+    assert [p.name for p in (native / "monitor").glob("*.monitor.csv")] == ["train.monitor.csv"]
+    dummy = _train(tmp_path, "dummy", "vec_env=DummyVecEnv", *common)
+    a = PPO.load(native / "model.zip", device="cpu").policy.state_dict()
+    b = PPO.load(dummy / "model.zip", device="cpu").policy.state_dict()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=1e-6, msg=key)
+
+
+def test_unknown_vec_env(capsys):
+    err = _error(capsys, "vec_env=RayVecEnv")
+    assert "vec_env" in err and "native" in err and "SubprocVecEnv" in err

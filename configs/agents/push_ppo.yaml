@@ -10,7 +10,7 @@ env_kwargs:
   element_budget: 24
 wrappers: [goal_frame]
 n_envs: 8
-vec_env: DummyVecEnv
+vec_env: native   # the env's vector batch via the SB3 adapter; also DummyVecEnv, SubprocVecEnv
 normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
 policy: MlpPolicy
 policy_kwargs:

@@ -4,7 +4,7 @@ algo: ppo
 env_kwargs:
   element_budget: 16
 n_envs: 2
-vec_env: DummyVecEnv
+vec_env: native   # the env's vector batch via the SB3 adapter; also DummyVecEnv, SubprocVecEnv
 normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
 policy: MlpPolicy
 policy_kwargs:
