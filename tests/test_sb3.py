@@ -220,6 +220,9 @@ def test_native_entry_point_is_used_when_registered():
         forced = make_sb3_vec_env(env_id, 2, vectorization_mode="sync")
         assert forced.vectorization_mode == "sync"
         forced.close()
+        prefixed = make_sb3_vec_env(f"gradelastic_env:{env_id}", 1)
+        assert prefixed.vectorization_mode == "vector_entry_point"
+        prefixed.close()
     finally:
         del gym.registry[env_id]
 

@@ -47,6 +47,7 @@ not import it; using :class:`SB3VecEnv` (or the factory) does, or fails with the
 
 from __future__ import annotations
 
+import importlib
 import warnings
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -71,6 +72,9 @@ def vectorization_mode_for(env_id: str, vectorization_mode: str | None = None) -
     when ``env_id`` registers one (the native batch), else ``"sync"``."""
     if vectorization_mode is not None:
         return VectorizeMode(vectorization_mode).value
+    if ":" in env_id:  # "module:id", as gym.make takes it
+        module, env_id = env_id.split(":", 1)
+        importlib.import_module(module)
     spec = gym.spec(env_id)
     return "vector_entry_point" if spec.vector_entry_point is not None else "sync"
 
@@ -80,8 +84,6 @@ def make_vector_env(env_id: str, num_envs: int, vectorization_mode: str | None =
                     render_mode: str | None = None, **scene_kwargs) -> VectorEnv:
     """``gym.make_vec`` with ``autoreset_mode`` passed where each mode takes it (a plain
     keyword of the vector entry point; ``vector_kwargs`` of Sync/Async)."""
-    from . import ENV_IDS  # noqa: F401  (registers the ids)
-
     mode = vectorization_mode_for(env_id, vectorization_mode)
     if mode == "vector_entry_point":
         return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode,
