@@ -95,7 +95,8 @@ def _make_native(cfg, n_envs, seed, monitor_dir=None, log=None):
                             **cfg["env_kwargs"])
     if log is not None:
         if venv.vectorization_mode == "vector_entry_point":
-            log(f"vec_env native: {n_envs} copies in {cfg['env']}'s vector batch (vector entry point)")
+            log(f"vec_env native: {n_envs} copies in {cfg['env']}'s own vector batch "
+                "(vectorization_mode='vector_entry_point') under the SB3 adapter")
         else:
             log(f"vec_env native: {cfg['env']} registers no vector entry point; using gymnasium's "
                 f"SyncVectorEnv (vectorization_mode='{venv.vectorization_mode}') under the SB3 adapter")

@@ -209,3 +209,14 @@ def test_native_vec_env_trains_the_same_model_as_dummy_vec_env(tmp_path, capsys)
 def test_unknown_vec_env(capsys):
     err = _error(capsys, "vec_env=RayVecEnv")
     assert "vec_env" in err and "native" in err and "SubprocVecEnv" in err
+
+
+def test_native_vec_env_takes_the_vector_entry_point_once_registered(tmp_path, capsys,
+                                                                      batch_push_id):
+    env_id, calls = batch_push_id
+    run = _train(tmp_path, "entry", f"env={env_id}", "eval_freq=0", "checkpoint_freq=0",
+                 "--total-timesteps", "64")
+    assert "vectorization_mode='vector_entry_point'" in capsys.readouterr().out
+    assert [c[0] for c in calls] == [2]  # the training env's two copies
+    summary = json.loads((run / "train_summary.json").read_text())
+    assert summary["vectorization_mode"] == "vector_entry_point"

@@ -195,36 +195,23 @@ def test_copies_are_reached_under_vector_wrappers():
     venv.close()
 
 
-def test_native_entry_point_is_used_when_registered():
+def test_native_entry_point_is_used_when_registered(batch_push_id):
     """An id with a vector entry point gets it, with autoreset_mode as a plain keyword
     (vector_kwargs are forbidden there); one without gets sync."""
-    calls = []
-
-    def entry_point(num_envs, autoreset_mode, render_mode=None, **kwargs):
-        calls.append((num_envs, autoreset_mode, render_mode, kwargs))
-        return gym.make_vec("GradElastic/Push-v0", num_envs=num_envs, vectorization_mode="sync",
-                            vector_kwargs={"autoreset_mode": autoreset_mode},
-                            render_mode=render_mode, **kwargs)
-
-    env_id = "GradElasticTest/PushNative-v0"
-    gym.register(env_id, entry_point="gradelastic_env.envs.push:PushEnv", max_episode_steps=12,
-                 vector_entry_point=entry_point)
-    try:
-        venv = make_sb3_vec_env(env_id, 2, seed=0, goal_tolerance=0.6)
-        assert venv.vectorization_mode == "vector_entry_point"
-        assert calls == [(2, AutoresetMode.SAME_STEP, None,
-                          {"goal_tolerance": 0.6, "max_episode_steps": 12})]
-        venv.reset()
-        venv.step(np.zeros((2, 2), np.float32))
-        venv.close()
-        forced = make_sb3_vec_env(env_id, 2, vectorization_mode="sync")
-        assert forced.vectorization_mode == "sync"
-        forced.close()
-        prefixed = make_sb3_vec_env(f"gradelastic_env:{env_id}", 1)
-        assert prefixed.vectorization_mode == "vector_entry_point"
-        prefixed.close()
-    finally:
-        del gym.registry[env_id]
+    env_id, calls = batch_push_id
+    venv = make_sb3_vec_env(env_id, 2, seed=0, goal_tolerance=0.6)
+    assert venv.vectorization_mode == "vector_entry_point"
+    assert calls == [(2, AutoresetMode.SAME_STEP, None,
+                      {"goal_tolerance": 0.6, "max_episode_steps": 12})]
+    venv.reset()
+    venv.step(np.zeros((2, 2), np.float32))
+    venv.close()
+    forced = make_sb3_vec_env(env_id, 2, vectorization_mode="sync")
+    assert forced.vectorization_mode == "sync"
+    forced.close()
+    prefixed = make_sb3_vec_env(f"gradelastic_env:{env_id}", 1)
+    assert prefixed.vectorization_mode == "vector_entry_point"
+    prefixed.close()
 
 
 def test_next_step_autoreset_is_refused_naming_the_mode():
