@@ -195,9 +195,9 @@ def test_native_vec_env_trains_the_same_model_as_dummy_vec_env(tmp_path, capsys)
               "--total-timesteps", "128")
     native = _train(tmp_path, "native", "vec_env=native", *common)
     out = capsys.readouterr().out
-    assert "vec_env native" in out and "vectorization_mode='sync'" in out  # no entry point yet
+    assert "vec_env native" in out and "vectorization_mode='vector_entry_point'" in out
     summary = json.loads((native / "train_summary.json").read_text())
-    assert summary["vec_env"] == "native" and summary["vectorization_mode"] == "sync"
+    assert summary["vec_env"] == "native" and summary["vectorization_mode"] == "vector_entry_point"
     assert [p.name for p in (native / "monitor").glob("*.monitor.csv")] == ["train.monitor.csv"]
     dummy = _train(tmp_path, "dummy", "vec_env=DummyVecEnv", *common)
     a = PPO.load(native / "model.zip", device="cpu").policy.state_dict()

@@ -42,8 +42,8 @@ def _dummy(env_id, n, seed, **kwargs):
     return venv
 
 
-def _adapter(env_id, n, seed, mode=AutoresetMode.SAME_STEP, **kwargs):
-    venv = SB3VecEnv(make_vector_env(env_id, n, "sync", mode, **kwargs))
+def _adapter(env_id, n, seed, mode=AutoresetMode.SAME_STEP, vectorization="sync", **kwargs):
+    venv = SB3VecEnv(make_vector_env(env_id, n, vectorization, mode, **kwargs))
     venv.seed(seed)
     return venv
 
@@ -60,8 +60,9 @@ def _same_info(a: dict, b: dict):
             assert type(a[key]) is bool and type(b[key]) is bool, key
 
 
-def _run_both(env_id, kwargs, mode, steps=300, seed=7):
-    ref, ours = _dummy(env_id, N, seed, **kwargs), _adapter(env_id, N, seed, mode, **kwargs)
+def _run_both(env_id, kwargs, mode, steps=300, seed=7, vectorization="sync"):
+    ref = _dummy(env_id, N, seed, **kwargs)
+    ours = _adapter(env_id, N, seed, mode, vectorization, **kwargs)
     np.testing.assert_array_equal(ref.reset(), ours.reset())
     for i in range(N):
         _same_info(ref.reset_infos[i], ours.reset_infos[i])
@@ -84,15 +85,22 @@ def _run_both(env_id, kwargs, mode, steps=300, seed=7):
     return ends
 
 
+# over Gymnasium's SyncVectorEnv and over the native batch (the ids' vector entry point)
+VECTORIZATIONS = ("sync", "vector_entry_point")
+
+
+@pytest.mark.parametrize("vectorization", VECTORIZATIONS)
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED],
                          ids=lambda m: m.name)
-def test_push_matches_dummy_vec_env_across_episode_ends(mode):
-    ends = _run_both("GradElastic/Push-v0", PUSH, mode)
+def test_push_matches_dummy_vec_env_across_episode_ends(mode, vectorization):
+    ends = _run_both("GradElastic/Push-v0", PUSH, mode, vectorization=vectorization)
     assert ends["terminated"] >= 10 and ends["truncated"] >= 10, ends
 
 
-def test_shape_matches_dummy_vec_env_across_episode_ends():
-    ends = _run_both("GradElastic/Shape-v0", SHAPE, AutoresetMode.SAME_STEP, steps=120)
+@pytest.mark.parametrize("vectorization", VECTORIZATIONS)
+def test_shape_matches_dummy_vec_env_across_episode_ends(vectorization):
+    ends = _run_both("GradElastic/Shape-v0", SHAPE, AutoresetMode.SAME_STEP, steps=120,
+                     vectorization=vectorization)
     assert ends["terminated"] >= 3 and ends["truncated"] >= 3, ends
 
 
@@ -101,7 +109,7 @@ def test_factory_seeds_copies_like_make_vec_env():
 
     ours = make_sb3_vec_env("GradElastic/Push-v0", N, seed=3, **PUSH)
     ref = make_vec_env("GradElastic/Push-v0", n_envs=N, seed=3, env_kwargs=PUSH)
-    assert ours.vectorization_mode == "sync"  # no vector entry point registered yet
+    assert ours.vectorization_mode == "vector_entry_point"  # the native batch
     np.testing.assert_array_equal(ours.reset(), ref.reset())
     # a second reset draws new episodes, alike
     for actions in _random_actions(30, N, seed=1):
