@@ -34,7 +34,7 @@ from ..sim.batch import WorldBatch
 from ..sim.checks import ParameterError, integer
 from ..sim.stepping import cap_speeds
 from .base import TabletopEnv
-from .features import drive, fill_observations, nearest_gaps
+from .features import drive, fill_observations, nearest_gaps, weighted_means
 from .push import PushEnv, goal_distances
 from .shape import ShapeEnv
 
@@ -325,3 +325,16 @@ class ShapeVectorEnv(TabletopVectorEnv):
     copy)."""
 
     env_class = ShapeEnv
+
+    _targets = None  # (N, 32, 2): each copy's target outline, gathered at its reset
+
+    def _after_reset(self, c: int) -> None:
+        points = self.envs[c]._target_points
+        if self._targets is None:
+            self._targets = np.zeros((self.num_envs, *points.shape))
+        self._targets[c] = points
+
+    def _goal_observations(self) -> np.ndarray:
+        # the target outline placed on each body's centre, as ShapeEnv._goal_observation
+        centres = weighted_means(self._mass_fraction, self.batch.positions)
+        return ((self._targets + centres[:, None, :]) / self._half).reshape(self.num_envs, -1)
