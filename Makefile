@@ -18,8 +18,9 @@ $(STAMP): pyproject.toml constraints.txt
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-# The main job: the paper's reduced sphere, then PPO on Push-v0 (1.2M steps, 8-9 minutes on
-# 2 cores), evaluated against the random policy on the same 100 episodes.
+# The main job: the paper's reduced sphere, then PPO on Push-v0 (1.2M steps on the native
+# batch, about 2.5 minutes of training on 2 cores), evaluated against the random policy on
+# the same 100 episodes.
 DEMO_RUN := runs/demo_push
 demo: $(STAMP)
 	$(VENV)/bin/gradelastic mesh --shape ball --dim 3 --size 10
