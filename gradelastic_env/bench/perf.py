@@ -6,6 +6,17 @@ real time with the plain per-element ``k = 10000`` and unit vertex masses — fo
 the gradational mesh and the full-resolution reference, on one thread and on all.
 ``NUMBA_NUM_THREADS`` caps the threads. Environment throughput is
 :mod:`gradelastic_env.bench.throughput`.
+
+Against a yardstick (``naive``): the project's kernel and the naive fixed-grid numba
+kernel of :mod:`gradelastic_env.bench.naive` on the same full-resolution boxes (2D
+box 64, 3D box 16), from the same deformed, moving start with the same sub-step,
+single-threaded and in turn (``NAIVE_ROUNDS`` rounds, the medians and the median of
+the per-round ratios). The kernel is timed as the naive one works (no self-contact,
+no damping, gravity or contact) and, in 2D, also as ``bench perf`` times it above
+(self-contact on); the gradational meshes' figures are set against the naive kernel of
+their dimension. ``realtime_3d_one_thread``: the largest 3D gradational ball whose
+simulated second costs at most a wall second at ``k = 10000`` on one thread, its size
+refined by bisection, measured ``REALTIME_RUNS`` times (every run and the smallest).
 """
 
 from __future__ import annotations
@@ -18,6 +29,7 @@ import numpy as np
 
 from ..sim.mesh import Mesh, build_mesh
 from ..sim.voxels import make_shape
+from .naive import NaiveBox
 
 
 def cpu_name() -> str:
@@ -122,6 +134,144 @@ def largest_realtime_ball(dim: int, reference: bool, threads: int, sizes) -> dic
     return {"realtime": best, "first_too_slow": None}
 
 
+def _time_naive(mesh: Mesh, min_seconds: float, substeps_per_call: int = 100) -> float:
+    """Microseconds per vertex per sub-step of the naive kernel on ``mesh``'s box, from
+    the start and with the sub-step of :func:`time_substeps`."""
+    world = _deformed_world(mesh, False)
+    dt = world.dt_max * 0.999
+    shape = np.asarray(mesh.voxels).shape
+    naive = NaiveBox(shape, mesh.voxel_size, float(mesh.element_stiffness[0]),
+                     mesh.vertex_mass)
+    if not np.array_equal(naive.x, np.asarray(mesh.rest_positions)):
+        raise ValueError("the naive kernel takes a full box numbered in C order")
+    naive.x[:] = world.positions
+    naive.v[:] = world.velocities
+    naive.steps(substeps_per_call, dt)  # compile / load the cache, warm the caches
+    calls, elapsed = 0, 0.0
+    start = time.perf_counter()
+    while elapsed < min_seconds or calls < 3:
+        naive.steps(substeps_per_call, dt)
+        calls += 1
+        elapsed = time.perf_counter() - start
+    return elapsed / (calls * substeps_per_call) * 1e6 / mesh.n_vertices
+
+
+NAIVE_BOXES = {"2d": ("reference_box64", 64), "3d": ("reference_box16", 16)}
+NAIVE_ROUNDS = 5
+
+
+def kernel_vs_naive(quick: bool = False, log=print) -> dict:
+    """The project's kernel against the naive fixed-grid kernel, single-threaded (see
+    the module docstring); restores the thread count it found."""
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    seconds = 0.05 if quick else 0.15
+    rounds = 2 if quick else NAIVE_ROUNDS
+    out = {}
+    try:
+        for dim_key, (name, size) in NAIVE_BOXES.items():
+            dim = 2 if dim_key == "2d" else 3
+            box = paper_mesh(build_mesh(make_shape("box", dim, size), max_level=0))
+            grad_name, (shape, gsize, _) = [
+                item for item in PERF_MESHES[dim_key].items() if item[1][2] is None][0]
+            grad = paper_mesh(build_mesh(make_shape(shape, dim, gsize)))
+            series = {"naive": [], "kernel": [], "kernel_default": [], "gradational": [],
+                      "gradational_default": []}
+            for _ in range(rounds):
+                series["naive"].append(_time_naive(box, seconds))
+                series["kernel"].append(time_substeps(box, False, seconds,
+                                                      self_contact=False)["us_per_vertex_step"])
+                series["gradational"].append(time_substeps(grad, False, seconds,
+                                                           self_contact=False)["us_per_vertex_step"])
+                if dim == 2:  # also as timed above: the body's contact with itself on
+                    series["kernel_default"].append(
+                        time_substeps(box, False, seconds)["us_per_vertex_step"])
+                    series["gradational_default"].append(
+                        time_substeps(grad, False, seconds)["us_per_vertex_step"])
+            naive = np.asarray(series["naive"])
+            row = {"elements": box.n_elements, "vertices": box.n_vertices,
+                   "naive_us_per_vertex_step": float(np.median(naive))}
+            grow = {"elements": grad.n_elements, "vertices": grad.n_vertices}
+            for key, target, label in (("kernel", row, ""), ("kernel_default", row, "_self_contact"),
+                                       ("gradational", grow, ""),
+                                       ("gradational_default", grow, "_self_contact")):
+                if not series[key]:
+                    continue
+                values = np.asarray(series[key])
+                target[f"us_per_vertex_step{label}"] = float(np.median(values))
+                target[f"ratio_to_naive{label}"] = float(np.median(values / naive))
+                target[f"ratio_to_naive{label}_range"] = [float(np.min(values / naive)),
+                                                          float(np.max(values / naive))]
+            out[dim_key] = {name: row, grad_name: grow}
+            for label, r in ((name, row), (grad_name, grow)):
+                more = ""
+                if "ratio_to_naive_self_contact" in r:
+                    more = (f"; with self-contact {r['us_per_vertex_step_self_contact']:.4f} "
+                            f"(x{r['ratio_to_naive_self_contact']:.2f})")
+                log(f"{dim_key} {label:<20} kernel {r['us_per_vertex_step']:.4f} us/vertex-step "
+                    f"on 1 thread, naive box {row['naive_us_per_vertex_step']:.4f}: "
+                    f"x{r['ratio_to_naive']:.2f} (rounds x{r['ratio_to_naive_range'][0]:.2f}-"
+                    f"{r['ratio_to_naive_range'][1]:.2f}){more}")
+    finally:
+        numba.set_num_threads(threads)
+    return out
+
+
+REALTIME_RUNS = 3
+REALTIME_ONE_THREAD_SIZES = (48, 64, 80, 96, 112, 128, 144, 160, 176, 192)
+
+
+def largest_realtime_3d_one_thread(sizes=REALTIME_ONE_THREAD_SIZES, runs: int = REALTIME_RUNS,
+                                   log=print) -> dict:
+    """The largest 3D gradational ball (``k = 10000``, unit masses) simulated in real
+    time on one thread (serial path): the first size of ``sizes`` that is too slow,
+    then bisection between it and the last in real time; ``runs`` times."""
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    meshes: dict[int, Mesh] = {}
+
+    def measure(size: int) -> dict:
+        if size not in meshes:
+            meshes[size] = paper_mesh(build_mesh(make_shape("ball", 3, size)))
+        mesh = meshes[size]
+        ratio, n_sub = seconds_per_sim_second(mesh, False)
+        return {"size": size, "elements": mesh.n_elements, "vertices": mesh.n_vertices,
+                "seconds_per_sim_second": ratio, "substeps_per_second": n_sub * 30}
+
+    results = []
+    try:
+        for _ in range(runs):
+            good, bad = None, None
+            for size in sizes:
+                row = measure(size)
+                if row["seconds_per_sim_second"] > 1.0:
+                    bad = row
+                    break
+                good = row
+            lo = good["size"] if good else 1
+            hi = bad["size"] if bad else None
+            while hi is not None and hi - lo > 1:
+                mid = (lo + hi) // 2
+                row = measure(mid)
+                if row["seconds_per_sim_second"] > 1.0:
+                    hi, bad = mid, row
+                else:
+                    lo, good = mid, row
+            results.append({"realtime": good, "first_too_slow": bad})
+            if good:
+                log(f"3d real time on 1 thread: ball {good['size']} = {good['elements']} elements, "
+                    f"{good['vertices']} vertices, {good['seconds_per_sim_second']:.2f} s per "
+                    f"simulated s" + ("" if bad else " (largest size tried)"))
+    finally:
+        numba.set_num_threads(threads)
+    counts = [r["realtime"]["elements"] if r["realtime"] else 0 for r in results]
+    return {"elements": counts, "smallest": min(counts), "runs": results}
+
+
 PERF_MESHES = {
     "2d": {"reference_box64": ("box", 64, 0), "gradational_ball64": ("ball", 64, None)},
     "3d": {"reference_box16": ("box", 16, 0), "gradational_ball32": ("ball", 32, None)},
@@ -182,6 +332,14 @@ def run_perf(quick: bool = False, log=print) -> dict:
     log(f"3d large ball           {big.n_elements:>7} elements {big.n_vertices:>7} vertices  "
         f"{s['us_per_vertex_step']:.4f} us/vertex-step on 1 thread, "
         f"{p['us_per_vertex_step']:.4f} on {threads} (x{out['large_mesh']['parallel_speedup']:.2f})")
+
+    out["naive"] = kernel_vs_naive(quick, log)
+    out["realtime_3d_one_thread"] = largest_realtime_3d_one_thread(
+        REALTIME_ONE_THREAD_SIZES[:3] if quick else REALTIME_ONE_THREAD_SIZES,
+        1 if quick else REALTIME_RUNS, log)
+    log(f"3d real time on 1 thread, {len(out['realtime_3d_one_thread']['elements'])} runs: "
+        f"{out['realtime_3d_one_thread']['elements']} elements, smallest "
+        f"{out['realtime_3d_one_thread']['smallest']}")
 
     out["realtime_elements"], out["realtime_elements_reference"] = {}, {}
     out["realtime_detail"] = {}
