@@ -705,3 +705,31 @@ def test_plastic_flow_past_the_cap_keeps_the_rest_area_and_volume(mesh):
         v *= 1.0 - 0.5 * rate * dt
     assert np.abs(v).max() < 1e-2 * rate * mesh.voxel_size  # at rest
     assert body_measure(mesh, x) == pytest.approx(voxels, rel=0.05)
+
+
+@pytest.mark.parametrize("shape, size, max_level", [("box", 12, 0), ("ball", 24, None)])
+def test_block_kernel_is_bit_identical_to_the_scalar_kernel(shape, size, max_level):
+    """Runs of 4-vertex 2D elements go to the vectorised block kernel; one element at a
+    time (a range shorter than a run) takes the scalar loop: the same bits, also for
+    degenerate elements (the scalar kernel redoes those) and strongly deformed ones."""
+    mesh = build_mesh(make_shape(shape, 2, size), max_level=max_level)
+    rng = np.random.default_rng(5)
+    n = mesh.n_elements
+    x = np.asarray(mesh.rest_positions) + 0.3 * rng.standard_normal((mesh.n_vertices, 2))
+    collapsed = mesh.element_vertices[mesh.element_offsets[3]:mesh.element_offsets[4]]
+    x[collapsed] = x[collapsed[0]]  # element 3 collapsed to a point: its angle is kept
+    results = []
+    for ranges in ([(0, n)], [(e, e + 1) for e in range(n)]):
+        kern = Kern(mesh)
+        kern.rot[:, 0] = rng.uniform(-1, 1, n) if not results else results[0][2][:, 0]
+        start = kern.rot.copy()
+        for lo, hi in ranges:
+            el.element_range_2d(lo, hi, x, np.zeros_like(x), mesh.element_offsets,
+                                mesh.element_vertices, kern.q, kern.q0, mesh.element_stiffness,
+                                kern.share, kern.rest_det, kern.rot, kern.ef, kern.ee, 0.0, 0.0,
+                                False, 0.0, 0.0, 1.0, False, False)
+        results.append((kern.ef.copy(), kern.ee.copy(), start))
+    (f1, e1, _), (f2, e2, _) = results
+    assert np.array_equal(f1, f2) and np.array_equal(e1, e2)
+    assert np.all(e1 >= 0)  # no element left marked for the scalar kernel
+    assert np.any(f1 != 0)

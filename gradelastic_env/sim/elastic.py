@@ -438,7 +438,181 @@ def affine_creep_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, 
     return True, m00, m01, m02, m11, m12, m22
 
 
-@njit(cache=True, fastmath=_CONTRACT)
+# ----------------------------------------------------------------------------------
+# Fixed-width blocks (the full-resolution 2D elements: 4-vertex squares), vectorised
+# across elements
+#
+# A run of consecutive elements with the same vertex count ``n`` has its entries at
+# ``base + n m + s`` (element ``m`` of the run, slot ``s``): with the slots written
+# out, the loop over the run's elements is straight-line code over strided rows that
+# LLVM vectorises across elements (SIMD lanes = elements). No array is loaded
+# through an index inside it (a gather through ``verts`` would make every store a
+# possible alias): the positions are first copied row by row into the run's
+# ``entry_force`` rows (:func:`_gather_rows`), which the block kernel then reads
+# and overwrites with the forces. Each lane does exactly the scalar kernel's
+# operations in the scalar kernel's order (the sums start from 0.0 and run over the
+# slots in storage order), so the results are the same to the bit; what a lane
+# cannot do without a branch per element (a degenerate element's kept angle) it
+# leaves to the scalar kernel, marking the element with the energy -1 (an energy is
+# never negative) and its rotation untouched. The shape checks on the arrays' rows
+# make the row width a constant for the vectoriser. (3D: the warm-started rotation
+# solve of a lane does not yet vectorise bit for bit; its elements run the scalar
+# kernel.)
+# ----------------------------------------------------------------------------------
+
+# Shortest run of equal-width elements the block kernels take (below it the scalar
+# loop is as fast and the calls cost more).
+_MIN_RUN = 8
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
+def _gather_rows(j0, j1, x, verts, out):
+    """``out[j] = x[verts[j]]`` for the entries ``j0 <= j < j1`` (2D or 3D rows)."""
+    d = x.shape[1]
+    if out.shape[1] != d:
+        return
+    if d == 2:
+        for j in range(j0, j1):
+            i = verts[j]
+            out[j, 0] = x[i, 0]
+            out[j, 1] = x[i, 1]
+    elif d == 3:
+        for j in range(j0, j1):
+            i = verts[j]
+            out[j, 0] = x[i, 0]
+            out[j, 1] = x[i, 1]
+            out[j, 2] = x[i, 2]
+
+
+@njit(cache=True, error_model="numpy")
+def _run_end(e, e1, offsets, width, whole):
+    """The end of the run of elements of ``width`` vertices from ``e`` (at most
+    ``e1``). ``whole``: first count (vectorised) whether all of ``e:e1`` are, the
+    case of a full-resolution mesh."""
+    if whole:
+        other = 0
+        for m in range(e, e1):
+            other += offsets[m + 1] - offsets[m] != width
+        if other == 0:
+            return e1
+    eb = e
+    while eb < e1 and offsets[eb + 1] - offsets[eb] == width:
+        eb += 1
+    return eb
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
+def _squares_2d(ea, eb, base, entry_force, q, k, elem_energy):
+    """Forces and energies of the 4-vertex 2D elements ``ea <= e < eb`` (entries from
+    ``base``) whose positions :func:`_gather_rows` put into ``entry_force``, as
+    :func:`element_range_2d` without damping, volume, plasticity or a fixed rotation.
+    Returns the number of degenerate elements (undefined angle), each marked with
+    ``elem_energy = -1``."""
+    if entry_force.shape[1] != 2 or q.shape[1] != 2:
+        return -1
+    f = entry_force[base:]
+    qq = q[base:]
+    kk = k[ea:]
+    en = elem_energy[ea:]
+    bad = 0
+    for m in range(eb - ea):
+        j = 4 * m
+        x0 = f[j, 0]
+        y0 = f[j, 1]
+        x1 = f[j + 1, 0]
+        y1 = f[j + 1, 1]
+        x2 = f[j + 2, 0]
+        y2 = f[j + 2, 1]
+        x3 = f[j + 3, 0]
+        y3 = f[j + 3, 1]
+        cx = 0.0
+        cx += x0
+        cx += x1
+        cx += x2
+        cx += x3
+        cy = 0.0
+        cy += y0
+        cy += y1
+        cy += y2
+        cy += y3
+        cx *= 0.25
+        cy *= 0.25
+        p0x = x0 - cx
+        p0y = y0 - cy
+        p1x = x1 - cx
+        p1y = y1 - cy
+        p2x = x2 - cx
+        p2y = y2 - cy
+        p3x = x3 - cx
+        p3y = y3 - cy
+        q00 = qq[j, 0]
+        q01 = qq[j, 1]
+        q10 = qq[j + 1, 0]
+        q11 = qq[j + 1, 1]
+        q20 = qq[j + 2, 0]
+        q21 = qq[j + 2, 1]
+        q30 = qq[j + 3, 0]
+        q31 = qq[j + 3, 1]
+        a00 = 0.0
+        a01 = 0.0
+        a10 = 0.0
+        a11 = 0.0
+        scale = 0.0
+        a00 += p0x * q00
+        a01 += p0x * q01
+        a10 += p0y * q00
+        a11 += p0y * q01
+        scale += q00 * q00 + q01 * q01 + p0x * p0x + p0y * p0y
+        a00 += p1x * q10
+        a01 += p1x * q11
+        a10 += p1y * q10
+        a11 += p1y * q11
+        scale += q10 * q10 + q11 * q11 + p1x * p1x + p1y * p1y
+        a00 += p2x * q20
+        a01 += p2x * q21
+        a10 += p2y * q20
+        a11 += p2y * q21
+        scale += q20 * q20 + q21 * q21 + p2x * p2x + p2y * p2y
+        a00 += p3x * q30
+        a01 += p3x * q31
+        a10 += p3y * q30
+        a11 += p3y * q31
+        scale += q30 * q30 + q31 * q31 + p3x * p3x + p3y * p3y
+        s_ = a10 - a01
+        c_ = a00 + a11
+        r_ = math.sqrt(s_ * s_ + c_ * c_)
+        degenerate = r_ <= _ANGLE_EPS * scale
+        bad += degenerate
+        cs = c_ / r_
+        sn = s_ / r_
+        m01 = -sn
+        ke = kk[m]
+        energy = 0.0
+        dx = cs * q00 + m01 * q01 - p0x
+        dy = sn * q00 + cs * q01 - p0y
+        f[j, 0] = ke * dx
+        f[j, 1] = ke * dy
+        energy += dx * dx + dy * dy
+        dx = cs * q10 + m01 * q11 - p1x
+        dy = sn * q10 + cs * q11 - p1y
+        f[j + 1, 0] = ke * dx
+        f[j + 1, 1] = ke * dy
+        energy += dx * dx + dy * dy
+        dx = cs * q20 + m01 * q21 - p2x
+        dy = sn * q20 + cs * q21 - p2y
+        f[j + 2, 0] = ke * dx
+        f[j + 2, 1] = ke * dy
+        energy += dx * dx + dy * dy
+        dx = cs * q30 + m01 * q31 - p3x
+        dy = sn * q30 + cs * q31 - p3y
+        f[j + 3, 0] = ke * dx
+        f[j + 3, 1] = ke * dy
+        energy += dx * dx + dy * dy
+        en[m] = -1.0 if degenerate else energy * (0.5 * ke)
+    return bad
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, damping, volume_stiffness, plastic,
                      yield_strain, creep_dt, cap, store_angle, fixed_rotation):
@@ -464,7 +638,31 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
     :func:`gradelastic_env.sim.tangled.shared_rotations`).
     """
     has_damp = damping > 0.0
-    for e in range(e0, e1):
+    # Runs of 4-vertex elements go to the block kernel when it does the same work
+    # (it does not store the angle: the last sub-step of a control step is scalar).
+    blocks = not (has_damp or volume_stiffness > 0.0 or plastic or fixed_rotation
+                  or store_angle)
+    run_end = e0  # elements below it were done by the block kernel...
+    redo = False  # ... and some of them are marked for the scalar kernel
+    scan_from = e0  # where the next run of 4-vertex elements is looked for
+    e = e0 - 1
+    while e + 1 < e1:
+        e += 1
+        if blocks and e >= scan_from:
+            eb = _run_end(e, e1, offsets, 4, e == e0)
+            scan_from = max(eb, e + 1)
+            if eb - e >= _MIN_RUN:
+                _gather_rows(offsets[e], offsets[eb], x, verts, entry_force)
+                bad = _squares_2d(e, eb, offsets[e], entry_force, q, k, elem_energy)
+                if bad >= 0:
+                    run_end = eb
+                    redo = bad > 0
+        if e < run_end:
+            if not redo:
+                e = run_end - 1
+                continue
+            if elem_energy[e] >= 0.0:
+                continue
         o0 = offsets[e]
         o1 = offsets[e + 1]
         inv_n = 1.0 / (o1 - o0)
@@ -630,7 +828,8 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
                         q[j, 1] *= s
 
 
-@njit(cache=True, fastmath=_CONTRACT)
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, cap_hits, damping, volume_stiffness,
                      plastic, yield_strain, creep_dt, cap, max_iter, tol, fixed_rotation):
@@ -1078,7 +1277,7 @@ def _fit(x, verts, o0, o1, q):
 # ----------------------------------------------------------------------------------
 
 
-@njit(cache=True, fastmath=_CONTRACT)
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def vertex_range_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
                     has_gravity, dt, table_drag, table_friction, plane_normal, plane_offset,
                     plane_friction):
@@ -1146,7 +1345,7 @@ def vertex_range_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gra
         v[i, 1] = vy
 
 
-@njit(cache=True, fastmath=_CONTRACT)
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def vertex_range_3d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
                     has_gravity, dt, table_drag, table_friction, plane_normal, plane_offset,
                     plane_friction):
