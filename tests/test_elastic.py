@@ -707,29 +707,42 @@ def test_plastic_flow_past_the_cap_keeps_the_rest_area_and_volume(mesh):
     assert body_measure(mesh, x) == pytest.approx(voxels, rel=0.05)
 
 
-@pytest.mark.parametrize("shape, size, max_level", [("box", 12, 0), ("ball", 24, None)])
-def test_block_kernel_is_bit_identical_to_the_scalar_kernel(shape, size, max_level):
-    """Runs of 4-vertex 2D elements go to the vectorised block kernel; one element at a
-    time (a range shorter than a run) takes the scalar loop: the same bits, also for
-    degenerate elements (the scalar kernel redoes those) and strongly deformed ones."""
-    mesh = build_mesh(make_shape(shape, 2, size), max_level=max_level)
+@pytest.mark.parametrize("dim, shape, size, max_level", [(2, "box", 12, 0), (2, "ball", 24, None),
+                                                      (3, "box", 6, 0), (3, "ball", 12, None)])
+def test_block_kernels_are_bit_identical_to_the_scalar_kernel(dim, shape, size, max_level):
+    """Runs of full-resolution elements (4-vertex 2D, 8-vertex 3D) go to the vectorised
+    block kernels; one element at a time (a range shorter than a run) takes the scalar
+    loop: the same bits. Also for what a block hands back to the scalar kernel: a
+    degenerate 2D element (collapsed to a point, its angle kept) and 3D solves that
+    need more evaluations than a block takes (a warm start far off) or cos/sin turns
+    (a warm start a few degrees off)."""
+    mesh = build_mesh(make_shape(shape, dim, size), max_level=max_level)
     rng = np.random.default_rng(5)
     n = mesh.n_elements
-    x = np.asarray(mesh.rest_positions) + 0.3 * rng.standard_normal((mesh.n_vertices, 2))
+    x = np.asarray(mesh.rest_positions) + 0.2 * rng.standard_normal((mesh.n_vertices, dim))
     collapsed = mesh.element_vertices[mesh.element_offsets[3]:mesh.element_offsets[4]]
-    x[collapsed] = x[collapsed[0]]  # element 3 collapsed to a point: its angle is kept
+    x[collapsed] = x[collapsed[0]]
+    start = Kern(mesh).rot
+    if dim == 2:
+        start[:, 0] = rng.uniform(-1, 1, n)
+    else:
+        start += rng.standard_normal(start.shape) * rng.choice([0.0, 0.003, 0.05, 1.0], (n, 1))
+        start /= np.linalg.norm(start, axis=1)[:, None]
     results = []
     for ranges in ([(0, n)], [(e, e + 1) for e in range(n)]):
         kern = Kern(mesh)
-        kern.rot[:, 0] = rng.uniform(-1, 1, n) if not results else results[0][2][:, 0]
-        start = kern.rot.copy()
+        kern.rot[:] = start
+        hits = np.zeros(n, dtype=np.int64)
+        args = (x, np.zeros_like(x), mesh.element_offsets, mesh.element_vertices, kern.q, kern.q0,
+                mesh.element_stiffness, kern.share, kern.rest_det, kern.rot, kern.ef, kern.ee)
         for lo, hi in ranges:
-            el.element_range_2d(lo, hi, x, np.zeros_like(x), mesh.element_offsets,
-                                mesh.element_vertices, kern.q, kern.q0, mesh.element_stiffness,
-                                kern.share, kern.rest_det, kern.rot, kern.ef, kern.ee, 0.0, 0.0,
-                                False, 0.0, 0.0, 1.0, False, False)
-        results.append((kern.ef.copy(), kern.ee.copy(), start))
-    (f1, e1, _), (f2, e2, _) = results
-    assert np.array_equal(f1, f2) and np.array_equal(e1, e2)
-    assert np.all(e1 >= 0)  # no element left marked for the scalar kernel
-    assert np.any(f1 != 0)
+            if dim == 2:
+                el.element_range_2d(lo, hi, *args, 0.0, 0.0, False, 0.0, 0.0, 1.0, False, False)
+            else:
+                el.element_range_3d(lo, hi, *args, hits, 0.0, 0.0, False, 0.0, 0.0, 1.0, 128,
+                                    1e-10, False)
+        results.append((kern.ef.copy(), kern.ee.copy(), kern.rot.copy(), hits))
+    for first, second in zip(*results):
+        assert np.array_equal(first, second)
+    assert np.all(results[0][1] >= 0)  # no element left marked for the scalar kernel
+    assert np.any(results[0][0] != 0)

@@ -8,7 +8,10 @@ per dimension in the range kernels (``element_range_2d/3d``, ``vertex_range_2d/3
 which every pass calls once per chunk: no hot loop calls a helper that takes arrays.
 The hot kernels allow only FMA contraction (``fastmath={"contract"}``: rounding
 changes, NaN and inf propagate as without it); no ``nnan``/``ninf``/``reassoc``, so
-the divergence checks downstream see NaN as NaN.
+the divergence checks downstream see NaN as NaN. The 3D rotation solve
+(:func:`quat_to_matrix`, :func:`extract_rotation_3d_converged` and its block form) is
+compiled with ``fastmath=False`` said explicitly: numba gives a kernel without its
+own ``fastmath`` its caller's when it is compiled from that caller.
 
 Array layout (``E`` elements, ``V`` vertices, ``nnz`` element entries, ``d`` dims):
 
@@ -47,8 +50,17 @@ from __future__ import annotations
 
 import math
 
+import llvmlite.binding as _llvm
 import numpy as np
 from numba import njit
+
+# The 3D block kernels' loops over elements read and write each element's 24 entry
+# numbers at a stride of 24, one access per number; LLVM vectorises such a loop only
+# with a runtime check per access, more than its default allowance of 16. Raising the
+# allowance (a process-wide LLVM option: it lets the vectoriser add runtime checks,
+# which guard every vectorised loop, so no result changes) lets them vectorise. It
+# must be set before the kernels are compiled, so it is set on import.
+_llvm.set_option("", "-vectorize-scev-check-threshold=256")
 
 __all__ = [
     "rotation_2d",
@@ -99,7 +111,7 @@ def rotation_2d(a00, a01, a10, a11, theta_prev, scale):
     return math.atan2(s, c)
 
 
-@njit(cache=True, fastmath=_CONTRACT)
+@njit(cache=True, fastmath=False)
 def quat_to_matrix(w, x, y, z):
     """Rotation matrix of a unit quaternion, as 9 scalars ``r00, r01, ..., r22``."""
     return (
@@ -115,7 +127,7 @@ def quat_to_matrix(w, x, y, z):
     )
 
 
-@njit(cache=True, fastmath=_CONTRACT)
+@njit(cache=True, fastmath=False)
 def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy, qz,
                         max_iter, tol):
     """Rotational part of a 3x3 ``A`` (Müller et al. 2016), warm-started from ``q``.
@@ -134,7 +146,66 @@ def extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
     return qw, qx, qy, qz
 
 
-@njit(cache=True, fastmath=_CONTRACT)
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _turn_rate(a00, a01, a02, a10, a11, a12, a20, a21, a22, eps, qw, qx, qy, qz):
+    """``(ωx, ωy, ωz, |ω|²)``: one update of the rotation iteration at ``q`` (of
+    :func:`extract_rotation_3d_converged` and of the 3D block kernel, inlined into
+    both; scalars only and branch-free but for selects, so a vectorised loop may take
+    it). Without FMA contraction, like the whole solve: every operation rounds
+    alone, so the scalar and the vectorised solve agree to the bit."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(qw, qx, qy, qz)
+    # g = Σ_j column_j(R) × column_j(A): the gradient of tr(Rᵀ A) over a turn ω of
+    # R ← exp(ω) R. Müller's step is ω = g / |tr(Rᵀ A)|; its fixed point is the
+    # paper's condition Σ_j R q_j × p_j = 0. It converges linearly (about a third
+    # per iteration), so a cold or strained element needs tens of iterations.
+    gx = (r10 * a20 - r20 * a10) + (r11 * a21 - r21 * a11) + (r12 * a22 - r22 * a12)
+    gy = (r20 * a00 - r00 * a20) + (r21 * a01 - r01 * a21) + (r22 * a02 - r02 * a22)
+    gz = (r00 * a10 - r10 * a00) + (r01 * a11 - r11 * a01) + (r02 * a12 - r12 * a02)
+    # Newton's step on the same objective: tr(exp(ω)ᵀ... ) to second order is
+    # gᵀω - ½ ωᵀ H ω with H = tr(N) I - sym(N), N = A Rᵀ, so ω = H⁻¹ g (quadratic
+    # convergence: a warm start converges in one or two). Müller's step replaces
+    # H by tr(N) I; it is kept where H is not safely positive definite (an
+    # inverted or flat element far from its optimum), and a Newton turn is capped
+    # at one radian, so every step still increases tr(Rᵀ A).
+    n00 = a00 * r00 + a01 * r01 + a02 * r02
+    n11 = a10 * r10 + a11 * r11 + a12 * r12
+    n22 = a20 * r20 + a21 * r21 + a22 * r22
+    n01 = 0.5 * ((a00 * r10 + a01 * r11 + a02 * r12) + (a10 * r00 + a11 * r01 + a12 * r02))
+    n02 = 0.5 * ((a00 * r20 + a01 * r21 + a02 * r22) + (a20 * r00 + a21 * r01 + a22 * r02))
+    n12 = 0.5 * ((a10 * r20 + a11 * r21 + a12 * r22) + (a20 * r10 + a21 * r11 + a22 * r12))
+    trace = n00 + n11 + n22
+    h00 = trace - n00
+    h11 = trace - n11
+    h22 = trace - n22
+    # 3x3 symmetric solve by cofactors; positive definite iff the leading minors are
+    c00 = h11 * h22 - n12 * n12
+    c01 = n01 * h22 + n12 * n02  # cofactors of H (off-diagonals of H are -n_ij)
+    c02 = n01 * n12 + h11 * n02
+    c11 = h00 * h22 - n02 * n02
+    c12 = h00 * n12 + n01 * n02
+    c22 = h00 * h11 - n01 * n01
+    det = h00 * c00 - n01 * c01 - n02 * c02
+    newton = h00 > 0.1 * eps and c22 > 0.01 * eps * eps and det > 1e-3 * eps * eps * eps
+    if newton:
+        inv = 1.0 / det
+        wx = (c00 * gx + c01 * gy + c02 * gz) * inv
+        wy = (c01 * gx + c11 * gy + c12 * gz) * inv
+        wz = (c02 * gx + c12 * gy + c22 * gz) * inv
+        step2 = wx * wx + wy * wy + wz * wz
+        if step2 > 1.0:  # a trust region of one radian
+            shrink = 1.0 / math.sqrt(step2)
+            wx *= shrink
+            wy *= shrink
+            wz *= shrink
+    else:
+        inv = 1.0 / (abs(trace) + eps)
+        wx = gx * inv
+        wy = gy * inv
+        wz = gz * inv
+    return wx, wy, wz, wx * wx + wy * wy + wz * wz
+
+
+@njit(cache=True, fastmath=False)
 def extract_rotation_3d_converged(a00, a01, a02, a10, a11, a12, a20, a21, a22, qw, qx, qy,
                                   qz, max_iter, tol):
     """:func:`extract_rotation_3d`, also returning whether it converged: ``(qw, qx, qy,
@@ -146,56 +217,8 @@ def extract_rotation_3d_converged(a00, a01, a02, a10, a11, a12, a20, a21, a22, q
     eps = 1e-9 * (abs(a00) + abs(a01) + abs(a02) + abs(a10) + abs(a11) + abs(a12)
                   + abs(a20) + abs(a21) + abs(a22)) + 1e-300
     for _ in range(max_iter):
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(qw, qx, qy, qz)
-        # g = Σ_j column_j(R) × column_j(A): the gradient of tr(Rᵀ A) over a turn ω of
-        # R ← exp(ω) R. Müller's step is ω = g / |tr(Rᵀ A)|; its fixed point is the
-        # paper's condition Σ_j R q_j × p_j = 0. It converges linearly (about a third
-        # per iteration), so a cold or strained element needs tens of iterations.
-        gx = (r10 * a20 - r20 * a10) + (r11 * a21 - r21 * a11) + (r12 * a22 - r22 * a12)
-        gy = (r20 * a00 - r00 * a20) + (r21 * a01 - r01 * a21) + (r22 * a02 - r02 * a22)
-        gz = (r00 * a10 - r10 * a00) + (r01 * a11 - r11 * a01) + (r02 * a12 - r12 * a02)
-        # Newton's step on the same objective: tr(exp(ω)ᵀ... ) to second order is
-        # gᵀω - ½ ωᵀ H ω with H = tr(N) I - sym(N), N = A Rᵀ, so ω = H⁻¹ g (quadratic
-        # convergence: a warm start converges in one or two). Müller's step replaces
-        # H by tr(N) I; it is kept where H is not safely positive definite (an
-        # inverted or flat element far from its optimum), and a Newton turn is capped
-        # at one radian, so every step still increases tr(Rᵀ A).
-        n00 = a00 * r00 + a01 * r01 + a02 * r02
-        n11 = a10 * r10 + a11 * r11 + a12 * r12
-        n22 = a20 * r20 + a21 * r21 + a22 * r22
-        n01 = 0.5 * ((a00 * r10 + a01 * r11 + a02 * r12) + (a10 * r00 + a11 * r01 + a12 * r02))
-        n02 = 0.5 * ((a00 * r20 + a01 * r21 + a02 * r22) + (a20 * r00 + a21 * r01 + a22 * r02))
-        n12 = 0.5 * ((a10 * r20 + a11 * r21 + a12 * r22) + (a20 * r10 + a21 * r11 + a22 * r12))
-        trace = n00 + n11 + n22
-        h00 = trace - n00
-        h11 = trace - n11
-        h22 = trace - n22
-        # 3x3 symmetric solve by cofactors; positive definite iff the leading minors are
-        c00 = h11 * h22 - n12 * n12
-        c01 = n01 * h22 + n12 * n02  # cofactors of H (off-diagonals of H are -n_ij)
-        c02 = n01 * n12 + h11 * n02
-        c11 = h00 * h22 - n02 * n02
-        c12 = h00 * n12 + n01 * n02
-        c22 = h00 * h11 - n01 * n01
-        det = h00 * c00 - n01 * c01 - n02 * c02
-        newton = h00 > 0.1 * eps and c22 > 0.01 * eps * eps and det > 1e-3 * eps * eps * eps
-        if newton:
-            inv = 1.0 / det
-            wx = (c00 * gx + c01 * gy + c02 * gz) * inv
-            wy = (c01 * gx + c11 * gy + c12 * gz) * inv
-            wz = (c02 * gx + c12 * gy + c22 * gz) * inv
-            step2 = wx * wx + wy * wy + wz * wz
-            if step2 > 1.0:  # a trust region of one radian
-                shrink = 1.0 / math.sqrt(step2)
-                wx *= shrink
-                wy *= shrink
-                wz *= shrink
-        else:
-            inv = 1.0 / (abs(trace) + eps)
-            wx = gx * inv
-            wy = gy * inv
-            wz = gz * inv
-        angle2 = wx * wx + wy * wy + wz * wz
+        wx, wy, wz, angle2 = _turn_rate(a00, a01, a02, a10, a11, a12, a20, a21, a22, eps, qw,
+                                        qx, qy, qz)
         if not angle2 >= tol * tol:  # also stops on NaN, which the caller then reports
             converged = angle2 < tol * tol
             break
@@ -439,8 +462,8 @@ def affine_creep_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, 
 
 
 # ----------------------------------------------------------------------------------
-# Fixed-width blocks (the full-resolution 2D elements: 4-vertex squares), vectorised
-# across elements
+# Fixed-width blocks (the full-resolution elements: 4-vertex squares in 2D, 8-vertex
+# cubes in 3D), vectorised across elements
 #
 # A run of consecutive elements with the same vertex count ``n`` has its entries at
 # ``base + n m + s`` (element ``m`` of the run, slot ``s``): with the slots written
@@ -452,12 +475,14 @@ def affine_creep_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, s00, s01, s02, 
 # and overwrites with the forces. Each lane does exactly the scalar kernel's
 # operations in the scalar kernel's order (the sums start from 0.0 and run over the
 # slots in storage order), so the results are the same to the bit; what a lane
-# cannot do without a branch per element (a degenerate element's kept angle) it
-# leaves to the scalar kernel, marking the element with the energy -1 (an energy is
-# never negative) and its rotation untouched. The shape checks on the arrays' rows
-# make the row width a constant for the vectoriser. (3D: the warm-started rotation
-# solve of a lane does not yet vectorise bit for bit; its elements run the scalar
-# kernel.)
+# cannot do without a branch per element (a degenerate 2D element's kept angle, a 3D
+# solve that needs more evaluations than a block takes) it leaves to the scalar
+# kernel, marking the element with the energy -1 (an energy is never negative) and
+# its rotation untouched. The shape checks on the arrays' rows make the row width a
+# constant for the vectoriser. The 3D rotation solve runs without FMA contraction in
+# both kernels (see :func:`_turn_rate`): contraction is LLVM's choice per basic
+# block, and the scalar solve's branches are the vector solve's selects, so with it
+# the two rounded differently (by an ulp, in a few lanes in a hundred).
 # ----------------------------------------------------------------------------------
 
 # Shortest run of equal-width elements the block kernels take (below it the scalar
@@ -829,6 +854,263 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
 
 
 
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy", inline="always")
+def _slot_sum(ff, t, cx, cy, cz):
+    """``c += x`` for the slot whose position is at ``ff[t:t+3]`` (inlined, so that
+    the block kernel's slots are written out)."""
+    return cx + ff[t], cy + ff[t + 1], cz + ff[t + 2]
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy", inline="always")
+def _slot_fit(ff, qf, t, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22):
+    """``A += p qᵀ`` for the slot at ``t`` (``p = x - c``; ``q`` at ``qf[t:t+3]``)."""
+    px = ff[t] - cx
+    py = ff[t + 1] - cy
+    pz = ff[t + 2] - cz
+    q0j = qf[t]
+    q1j = qf[t + 1]
+    q2j = qf[t + 2]
+    return (a00 + px * q0j, a01 + px * q1j, a02 + px * q2j,
+            a10 + py * q0j, a11 + py * q1j, a12 + py * q2j,
+            a20 + pz * q0j, a21 + pz * q1j, a22 + pz * q2j)
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy", inline="always")
+def _slot_force(ff, qf, t, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20, m21, m22, ke,
+                energy):
+    """The slot's force ``k (R q - p)`` over its position at ``ff[t:t+3]``; returns
+    ``energy`` plus its ``|R q - p|²``."""
+    px = ff[t] - cx
+    py = ff[t + 1] - cy
+    pz = ff[t + 2] - cz
+    q0j = qf[t]
+    q1j = qf[t + 1]
+    q2j = qf[t + 2]
+    dx = m00 * q0j + m01 * q1j + m02 * q2j - px
+    dy = m10 * q0j + m11 * q1j + m12 * q2j - py
+    dz = m20 * q0j + m21 * q1j + m22 * q2j - pz
+    ff[t] = ke * dx
+    ff[t + 1] = ke * dy
+    ff[t + 2] = ke * dz
+    return energy + (dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy", inline="always")
+def _centre_8(ff, b):
+    """The mean of the 8 positions at ``ff[b:b+24]``, summed in slot order."""
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    cx, cy, cz = _slot_sum(ff, b + 0, cx, cy, cz)
+    cx, cy, cz = _slot_sum(ff, b + 3, cx, cy, cz)
+    cx, cy, cz = _slot_sum(ff, b + 6, cx, cy, cz)
+    cx, cy, cz = _slot_sum(ff, b + 9, cx, cy, cz)
+    cx, cy, cz = _slot_sum(ff, b + 12, cx, cy, cz)
+    cx, cy, cz = _slot_sum(ff, b + 15, cx, cy, cz)
+    cx, cy, cz = _slot_sum(ff, b + 18, cx, cy, cz)
+    cx, cy, cz = _slot_sum(ff, b + 21, cx, cy, cz)
+    return cx * 0.125, cy * 0.125, cz * 0.125
+
+
+# Scratch layout of a 3D block element's 24 entry numbers ff[b:b+24] while its rotation
+# is solved: A (0-8), ε (9), q (10-13), ω (14-16), |ω|² (17), the half turn
+# (cos h, sin(h)/|ω|) (18-19) and the state (20).
+_S_EPS, _S_Q, _S_W, _S_A2, _S_DW, _S_STATE = 9, 10, 14, 17, 18, 20
+# States: turning, converged, stopped unconverged (NaN), waiting for cos/sin
+_TURNING, _CONVERGED, _FAILED, _WAITING = 0.0, 1.0, 2.0, 3.0
+
+# Rotation evaluations a 3D block lane takes (a warm-started solve needs three: two
+# Newton turns and the check that the next one is below tol).
+_BLOCK_ITERATIONS = 3
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
+def _cubes_fit(n, ff, qf, rf):
+    """Block phase 1: centre and ``A`` of each element from its positions, then ``A``,
+    the warm start and the state into its rows (flat views from the run's start)."""
+    for m in range(n):
+        b = 24 * m
+        cx, cy, cz = _centre_8(ff, b)
+        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 0, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 3, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 6, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 9, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 12, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 15, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 18, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22) = _slot_fit(
+            ff, qf, b + 21, cx, cy, cz, a00, a01, a02, a10, a11, a12, a20, a21, a22)
+        ff[b] = a00
+        ff[b + 1] = a01
+        ff[b + 2] = a02
+        ff[b + 3] = a10
+        ff[b + 4] = a11
+        ff[b + 5] = a12
+        ff[b + 6] = a20
+        ff[b + 7] = a21
+        ff[b + 8] = a22
+        r = 4 * m
+        ff[b + _S_Q] = rf[r]
+        ff[b + _S_Q + 1] = rf[r + 1]
+        ff[b + _S_Q + 2] = rf[r + 2]
+        ff[b + _S_Q + 3] = rf[r + 3]
+        ff[b + _S_STATE] = _TURNING
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _cubes_solve(n, ff, rf, en, tol):
+    """Block phase 2: the rotations (without FMA contraction, as
+    :func:`extract_rotation_3d_converged`: every operation rounds alone, so the
+    vectorised lanes and the scalar solve agree to the bit whatever LLVM fuses or
+    shares). Writes the converged rotations into ``rf``, ``en`` 0 for them and -1 for
+    the others; returns the number of the others."""
+    tol2 = tol * tol
+    for m in range(n):
+        b = 24 * m
+        ff[b + _S_EPS] = 1e-9 * (abs(ff[b]) + abs(ff[b + 1]) + abs(ff[b + 2]) + abs(ff[b + 3])
+                                 + abs(ff[b + 4]) + abs(ff[b + 5]) + abs(ff[b + 6])
+                                 + abs(ff[b + 7]) + abs(ff[b + 8])) + 1e-300
+    for it in range(_BLOCK_ITERATIONS):
+        waiting = 0
+        for m in range(n):
+            b = 24 * m
+            state = ff[b + _S_STATE]
+            qw = ff[b + _S_Q]
+            qx = ff[b + _S_Q + 1]
+            qy = ff[b + _S_Q + 2]
+            qz = ff[b + _S_Q + 3]
+            if it > 0 and state == _TURNING:  # the last evaluation's turn
+                dw = ff[b + _S_DW]
+                sh = ff[b + _S_DW + 1]
+                dx = ff[b + _S_W] * sh
+                dy = ff[b + _S_W + 1] * sh
+                dz = ff[b + _S_W + 2] * sh
+                nw = dw * qw - dx * qx - dy * qy - dz * qz
+                nx = dw * qx + dx * qw + dy * qz - dz * qy
+                ny = dw * qy - dx * qz + dy * qw + dz * qx
+                nz = dw * qz + dx * qy - dy * qx + dz * qw
+                qw, qx, qy, qz = nw, nx, ny, nz
+                ff[b + _S_Q] = qw
+                ff[b + _S_Q + 1] = qx
+                ff[b + _S_Q + 2] = qy
+                ff[b + _S_Q + 3] = qz
+            wx, wy, wz, angle2 = _turn_rate(ff[b], ff[b + 1], ff[b + 2], ff[b + 3], ff[b + 4],
+                                            ff[b + 5], ff[b + 6], ff[b + 7], ff[b + 8],
+                                            ff[b + _S_EPS], qw, qx, qy, qz)
+            h2 = 0.25 * angle2
+            stop = not angle2 >= tol2
+            trig = not stop and not h2 < 1e-4
+            if state == _TURNING:
+                ff[b + _S_W] = wx
+                ff[b + _S_W + 1] = wy
+                ff[b + _S_W + 2] = wz
+                ff[b + _S_A2] = angle2
+                ff[b + _S_DW] = 1.0 - h2 * 0.5 * (1.0 - h2 * _C12 * (1.0 - h2 * _C30))
+                ff[b + _S_DW + 1] = 0.5 * (1.0 - h2 * _C6 * (1.0 - h2 * _C20 * (1.0 - h2 * _C42)))
+                ff[b + _S_STATE] = ((_CONVERGED if angle2 < tol2 else _FAILED) if stop
+                                    else (_WAITING if trig else _TURNING))
+                waiting += trig
+        if waiting > 0:  # the large turns take cos/sin, as the scalar solve does
+            for m in range(n):
+                b = 24 * m
+                if ff[b + _S_STATE] == _WAITING:
+                    angle = math.sqrt(ff[b + _S_A2])
+                    h = 0.5 * angle
+                    ff[b + _S_DW] = math.cos(h)
+                    ff[b + _S_DW + 1] = math.sin(h) / angle
+                    ff[b + _S_STATE] = _TURNING
+    bad = 0
+    for m in range(n):
+        b = 24 * m
+        done = ff[b + _S_STATE] == _CONVERGED
+        bad += not done
+        qw = ff[b + _S_Q]
+        qx = ff[b + _S_Q + 1]
+        qy = ff[b + _S_Q + 2]
+        qz = ff[b + _S_Q + 3]
+        inv_norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        r = 4 * m
+        if done:
+            rf[r] = qw * inv_norm
+            rf[r + 1] = qx * inv_norm
+            rf[r + 2] = qy * inv_norm
+            rf[r + 3] = qz * inv_norm
+        en[m] = 0.0 if done else -1.0
+    return bad
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
+def _cubes_forces(n, ff, qf, rf, kk, en):
+    """Block phase 3: forces and energies from the positions (copied again into the
+    rows) and the rotations."""
+    for m in range(n):
+        b = 24 * m
+        r = 4 * m
+        cx, cy, cz = _centre_8(ff, b)
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = quat_to_matrix(rf[r], rf[r + 1],
+                                                                     rf[r + 2], rf[r + 3])
+        ke = kk[m]
+        energy = 0.0
+        energy = _slot_force(ff, qf, b + 0, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        energy = _slot_force(ff, qf, b + 3, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        energy = _slot_force(ff, qf, b + 6, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        energy = _slot_force(ff, qf, b + 9, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        energy = _slot_force(ff, qf, b + 12, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        energy = _slot_force(ff, qf, b + 15, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        energy = _slot_force(ff, qf, b + 18, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        energy = _slot_force(ff, qf, b + 21, cx, cy, cz, m00, m01, m02, m10, m11, m12, m20,
+                             m21, m22, ke, energy)
+        if en[m] == 0.0:
+            en[m] = energy * (0.5 * ke)
+
+
+@njit(cache=True, error_model="numpy")
+def _cubes_3d(ea, eb, base, x, verts, entry_force, q, k, rot, elem_energy, tol):
+    """Forces, energies and rotations of the 8-vertex 3D elements ``ea <= e < eb``
+    (entries from ``base``), as :func:`element_range_3d` without damping, volume,
+    plasticity or a fixed rotation, for an iteration cap of at least
+    ``_BLOCK_ITERATIONS``.
+
+    Phases, each one loop over the run's elements: the positions are copied into the
+    run's ``entry_force`` rows; centre, ``A`` and ε (vectorised), which with the warm
+    start and the solve's state then take the element's rows (``_S_*``);
+    ``_BLOCK_ITERATIONS`` times the turn of :func:`extract_rotation_3d_converged`
+    (vectorised, a lane's update masked once it has stopped; a turn too large for the
+    series gets its cos/sin in a scalar loop over those lanes only); the normalised
+    rotation; the positions copied again and the forces (vectorised). An element
+    whose solve needs more evaluations or stops unconverged (NaN) is left to the
+    scalar kernel: energy -1, rotation untouched. Returns their number."""
+    if (x.shape[1] != 3 or entry_force.shape[1] != 3 or q.shape[1] != 3
+            or rot.shape[1] != 4):
+        return -1
+    n = eb - ea
+    ff = entry_force.reshape(-1)[3 * base:]
+    qf = q.reshape(-1)[3 * base:]
+    rf = rot.reshape(-1)[4 * ea:]
+    en = elem_energy[ea:]
+    _gather_rows(base, base + 8 * n, x, verts, entry_force)
+    _cubes_fit(n, ff, qf, rf)
+    bad = _cubes_solve(n, ff, rf, en, tol)
+    _gather_rows(base, base + 8 * n, x, verts, entry_force)
+    _cubes_forces(n, ff, qf, rf, k[ea:], en)
+    return bad
+
+
 @njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, cap_hits, damping, volume_stiffness,
@@ -842,7 +1124,30 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
     ``fixed_rotation``, which does not iterate). Each element writes only its own
     entry, so the count is race-free in the ``prange`` passes."""
     has_damp = damping > 0.0
-    for e in range(e0, e1):
+    # Runs of 8-vertex elements go to the block kernel when it does the same work.
+    blocks = not (has_damp or volume_stiffness > 0.0 or plastic or fixed_rotation
+                  or max_iter < _BLOCK_ITERATIONS)
+    run_end = e0  # elements below it were done by the block kernel...
+    redo = False  # ... and some of them are marked for the scalar kernel
+    scan_from = e0  # where the next run of 8-vertex elements is looked for
+    e = e0 - 1
+    while e + 1 < e1:
+        e += 1
+        if blocks and e >= scan_from:
+            eb = _run_end(e, e1, offsets, 8, e == e0)
+            scan_from = max(eb, e + 1)
+            if eb - e >= _MIN_RUN:
+                bad = _cubes_3d(e, eb, offsets[e], x, verts, entry_force, q, k, rot,
+                                elem_energy, tol)
+                if bad >= 0:
+                    run_end = eb
+                    redo = bad > 0
+        if e < run_end:
+            if not redo:
+                e = run_end - 1
+                continue
+            if elem_energy[e] >= 0.0:
+                continue
         o0 = offsets[e]
         o1 = offsets[e + 1]
         inv_n = 1.0 / (o1 - o0)
