@@ -746,3 +746,28 @@ def test_block_kernels_are_bit_identical_to_the_scalar_kernel(dim, shape, size, 
         assert np.array_equal(first, second)
     assert np.all(results[0][1] >= 0)  # no element left marked for the scalar kernel
     assert np.any(results[0][0] != 0)
+
+
+@pytest.mark.parametrize("dim, shape, max_level", [(2, "box", 0), (2, "ball", None),
+                                                   (3, "box", 0), (3, "ball", None)])
+def test_vertex_pass_without_surroundings_is_bit_identical(dim, shape, max_level):
+    """Without gravity, table or half-planes the vertex pass takes a loop without their
+    tests (inner vertices of a full-resolution mesh written out): the same bits as the
+    general loop, here made to run by a half-plane that is never reached."""
+    mesh = build_mesh(make_shape(shape, dim, 8), max_level=max_level)
+    rng = np.random.default_rng(2)
+    ef = rng.standard_normal((len(mesh.element_vertices), dim))
+    inv_mass = 1.0 / np.asarray(mesh.vertex_mass)
+    inv_mass[0] = 0.0  # a pinned vertex
+    out = []
+    for planes in (0, 1):
+        x = np.array(mesh.rest_positions, dtype=float)
+        v = np.ones_like(x) * 0.3
+        normal = np.zeros((planes, dim))
+        normal[:, -1] = 1.0
+        vertex_range(0, mesh.n_vertices, x, v, inv_mass, mesh.vertex_incidence_offsets,
+                     mesh.vertex_incidence, ef, np.zeros(dim), False, 0.01, 0.0, 0.0, normal,
+                     np.full(planes, -1e300), np.zeros(planes))
+        out.append((x, v))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+    assert not np.array_equal(out[0][0], mesh.rest_positions)

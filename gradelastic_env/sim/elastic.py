@@ -1583,6 +1583,97 @@ def _fit(x, verts, o0, o1, q):
 
 
 @njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
+def _free_vertices_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, dt):
+    """:func:`vertex_range_2d` without gravity, table or half-planes (the same
+    operations, without their tests per vertex)."""
+    if x.shape[1] != 2 or v.shape[1] != 2 or entry_force.shape[1] != 2:
+        return
+    for i in range(i0, i1):
+        im = inv_mass[i]
+        vx = v[i, 0]
+        vy = v[i, 1]
+        if im > 0.0:
+            fx = 0.0
+            fy = 0.0
+            j0 = vinc_offsets[i]
+            j1 = vinc_offsets[i + 1]
+            if j1 - j0 == 4:  # an inner vertex of a full-resolution mesh, written out
+                a = vinc[j0]
+                b = vinc[j0 + 1]
+                c = vinc[j0 + 2]
+                d = vinc[j0 + 3]
+                fx += entry_force[a, 0]
+                fy += entry_force[a, 1]
+                fx += entry_force[b, 0]
+                fy += entry_force[b, 1]
+                fx += entry_force[c, 0]
+                fy += entry_force[c, 1]
+                fx += entry_force[d, 0]
+                fy += entry_force[d, 1]
+            else:
+                for j in range(j0, j1):
+                    jj = vinc[j]
+                    fx += entry_force[jj, 0]
+                    fy += entry_force[jj, 1]
+            ax = fx * im
+            ay = fy * im
+            vx += dt * ax
+            vy += dt * ay
+        x[i, 0] = x[i, 0] + dt * vx
+        x[i, 1] = x[i, 1] + dt * vy
+        v[i, 0] = vx
+        v[i, 1] = vy
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy", inline="always")
+def _add_row(a, j, fx, fy, fz):
+    """``f + a[j]`` for a 3-vector ``f`` (inlined)."""
+    return fx + a[j, 0], fy + a[j, 1], fz + a[j, 2]
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
+def _free_vertices_3d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, dt):
+    """:func:`vertex_range_3d` without gravity, table or half-planes."""
+    if x.shape[1] != 3 or v.shape[1] != 3 or entry_force.shape[1] != 3:
+        return
+    for i in range(i0, i1):
+        im = inv_mass[i]
+        vx = v[i, 0]
+        vy = v[i, 1]
+        vz = v[i, 2]
+        if im > 0.0:
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            j0 = vinc_offsets[i]
+            j1 = vinc_offsets[i + 1]
+            if j1 - j0 == 8:  # an inner vertex of a full-resolution mesh, written out
+                fx, fy, fz = _add_row(entry_force, vinc[j0], fx, fy, fz)
+                fx, fy, fz = _add_row(entry_force, vinc[j0 + 1], fx, fy, fz)
+                fx, fy, fz = _add_row(entry_force, vinc[j0 + 2], fx, fy, fz)
+                fx, fy, fz = _add_row(entry_force, vinc[j0 + 3], fx, fy, fz)
+                fx, fy, fz = _add_row(entry_force, vinc[j0 + 4], fx, fy, fz)
+                fx, fy, fz = _add_row(entry_force, vinc[j0 + 5], fx, fy, fz)
+                fx, fy, fz = _add_row(entry_force, vinc[j0 + 6], fx, fy, fz)
+                fx, fy, fz = _add_row(entry_force, vinc[j0 + 7], fx, fy, fz)
+            else:
+                for j in range(j0, j1):
+                    fx, fy, fz = _add_row(entry_force, vinc[j], fx, fy, fz)
+            ax = fx * im
+            ay = fy * im
+            az = fz * im
+            vx += dt * ax
+            vy += dt * ay
+            vz += dt * az
+        x[i, 0] = x[i, 0] + dt * vx
+        x[i, 1] = x[i, 1] + dt * vy
+        x[i, 2] = x[i, 2] + dt * vz
+        v[i, 0] = vx
+        v[i, 1] = vy
+        v[i, 2] = vz
+
+
+@njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def vertex_range_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gravity,
                     has_gravity, dt, table_drag, table_friction, plane_normal, plane_offset,
                     plane_friction):
@@ -1597,6 +1688,9 @@ def vertex_range_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gra
     table = table_friction > 0.0 or table_drag > 0.0
     drag_factor = 1.0 / (1.0 + dt * table_drag)
     n_planes = plane_offset.shape[0]
+    if not (has_gravity or table or n_planes > 0):
+        _free_vertices_2d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, dt)
+        return
     for i in range(i0, i1):
         im = inv_mass[i]
         vx = v[i, 0]
@@ -1662,6 +1756,9 @@ def vertex_range_3d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, gra
     table = table_friction > 0.0 or table_drag > 0.0
     drag_factor = 1.0 / (1.0 + dt * table_drag)
     n_planes = plane_offset.shape[0]
+    if not (has_gravity or table or n_planes > 0):
+        _free_vertices_3d(i0, i1, x, v, inv_mass, vinc_offsets, vinc, entry_force, dt)
+        return
     for i in range(i0, i1):
         im = inv_mass[i]
         vx = v[i, 0]
