@@ -673,7 +673,7 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
     e = e0 - 1
     while e + 1 < e1:
         e += 1
-        if blocks and e >= scan_from:
+        if blocks and e >= scan_from and offsets[e + 1] - offsets[e] == 4:
             eb = _run_end(e, e1, offsets, 4, e == e0)
             scan_from = max(eb, e + 1)
             if eb - e >= _MIN_RUN:
@@ -1133,7 +1133,7 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
     e = e0 - 1
     while e + 1 < e1:
         e += 1
-        if blocks and e >= scan_from:
+        if blocks and e >= scan_from and offsets[e + 1] - offsets[e] == 8:
             eb = _run_end(e, e1, offsets, 8, e == e0)
             scan_from = max(eb, e + 1)
             if eb - e >= _MIN_RUN:
