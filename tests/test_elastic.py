@@ -705,3 +705,69 @@ def test_plastic_flow_past_the_cap_keeps_the_rest_area_and_volume(mesh):
         v *= 1.0 - 0.5 * rate * dt
     assert np.abs(v).max() < 1e-2 * rate * mesh.voxel_size  # at rest
     assert body_measure(mesh, x) == pytest.approx(voxels, rel=0.05)
+
+
+@pytest.mark.parametrize("dim, shape, size, max_level", [(2, "box", 12, 0), (2, "ball", 24, None),
+                                                      (3, "box", 6, 0), (3, "ball", 12, None)])
+def test_block_kernels_are_bit_identical_to_the_scalar_kernel(dim, shape, size, max_level):
+    """Runs of full-resolution elements (4-vertex 2D, 8-vertex 3D) go to the vectorised
+    block kernels; one element at a time (a range shorter than a run) takes the scalar
+    loop: the same bits. Also for what a block hands back to the scalar kernel: a
+    degenerate 2D element (collapsed to a point, its angle kept) and 3D solves that
+    need more evaluations than a block takes (a warm start far off) or cos/sin turns
+    (a warm start a few degrees off)."""
+    mesh = build_mesh(make_shape(shape, dim, size), max_level=max_level)
+    rng = np.random.default_rng(5)
+    n = mesh.n_elements
+    x = np.asarray(mesh.rest_positions) + 0.2 * rng.standard_normal((mesh.n_vertices, dim))
+    collapsed = mesh.element_vertices[mesh.element_offsets[3]:mesh.element_offsets[4]]
+    x[collapsed] = x[collapsed[0]]
+    start = Kern(mesh).rot
+    if dim == 2:
+        start[:, 0] = rng.uniform(-1, 1, n)
+    else:
+        start += rng.standard_normal(start.shape) * rng.choice([0.0, 0.003, 0.05, 1.0], (n, 1))
+        start /= np.linalg.norm(start, axis=1)[:, None]
+    results = []
+    for ranges in ([(0, n)], [(e, e + 1) for e in range(n)]):
+        kern = Kern(mesh)
+        kern.rot[:] = start
+        hits = np.zeros(n, dtype=np.int64)
+        args = (x, np.zeros_like(x), mesh.element_offsets, mesh.element_vertices, kern.q, kern.q0,
+                mesh.element_stiffness, kern.share, kern.rest_det, kern.rot, kern.ef, kern.ee)
+        for lo, hi in ranges:
+            if dim == 2:
+                el.element_range_2d(lo, hi, *args, 0.0, 0.0, False, 0.0, 0.0, 1.0, False, False)
+            else:
+                el.element_range_3d(lo, hi, *args, hits, 0.0, 0.0, False, 0.0, 0.0, 1.0, 128,
+                                    1e-10, False)
+        results.append((kern.ef.copy(), kern.ee.copy(), kern.rot.copy(), hits))
+    for first, second in zip(*results):
+        assert np.array_equal(first, second)
+    assert np.all(results[0][1] >= 0)  # no element left marked for the scalar kernel
+    assert np.any(results[0][0] != 0)
+
+
+@pytest.mark.parametrize("dim, shape, max_level", [(2, "box", 0), (2, "ball", None),
+                                                   (3, "box", 0), (3, "ball", None)])
+def test_vertex_pass_without_surroundings_is_bit_identical(dim, shape, max_level):
+    """Without gravity, table or half-planes the vertex pass takes a loop without their
+    tests (inner vertices of a full-resolution mesh written out): the same bits as the
+    general loop, here made to run by a half-plane that is never reached."""
+    mesh = build_mesh(make_shape(shape, dim, 8), max_level=max_level)
+    rng = np.random.default_rng(2)
+    ef = rng.standard_normal((len(mesh.element_vertices), dim))
+    inv_mass = 1.0 / np.asarray(mesh.vertex_mass)
+    inv_mass[0] = 0.0  # a pinned vertex
+    out = []
+    for planes in (0, 1):
+        x = np.array(mesh.rest_positions, dtype=float)
+        v = np.ones_like(x) * 0.3
+        normal = np.zeros((planes, dim))
+        normal[:, -1] = 1.0
+        vertex_range(0, mesh.n_vertices, x, v, inv_mass, mesh.vertex_incidence_offsets,
+                     mesh.vertex_incidence, ef, np.zeros(dim), False, 0.01, 0.0, 0.0, normal,
+                     np.full(planes, -1e300), np.zeros(planes))
+        out.append((x, v))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+    assert not np.array_equal(out[0][0], mesh.rest_positions)
