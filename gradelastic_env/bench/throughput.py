@@ -76,8 +76,13 @@ def time_vector_env(envs, seconds: float) -> float:
     envs.reset(seed=0)
     envs.action_space.seed(0)
     actions = [envs.action_space.sample() for _ in range(32)]
-    for i in range(5):
-        envs.step(actions[i])
+    # warm up until the rare paths (a copy stepped alone, a reset) have loaded their
+    # kernels too: a training run amortises that once, a short timing would not
+    warm = time.perf_counter()
+    i = 0
+    while i < 5 or time.perf_counter() - warm < min(seconds, 0.5):
+        envs.step(actions[i % 32])
+        i += 1
     done, start = 0, time.perf_counter()
     while True:
         envs.step(actions[done % 32])
