@@ -9,7 +9,9 @@ with the same batch-first functions the single env uses
 ``seed`` gives the same bits as a single env reset with ``seed + i``. What is rare
 or per episode (resets, task sampling, rendering, Shape's raster IoU) runs on the
 copies themselves: each copy is a full single env (``envs[i]``, unwrapped) whose
-world is the batch's copy ``i``.
+world is the batch's copy ``i``. The copies are reset, rendered and read through,
+never stepped: what a step records (its info, Push's last distance) is the vector
+env's.
 
 Autoreset as Gymnasium's own vector envs (``autoreset_mode=`` keyword; Gymnasium's
 ``vector_kwargs`` are not passed to a vector entry point):
@@ -79,7 +81,7 @@ class TabletopVectorEnv(VectorEnv):
         self._substeps = np.full(n, e.substeps, dtype=np.int64)
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._ended = np.zeros(n, dtype=np.bool_)  # terminated or truncated in the last step
-        self._infos_shape = {"elements": e.mesh.n_elements, "vertices": e.mesh.n_vertices}
+        self._mesh_counts = {"elements": e.mesh.n_elements, "vertices": e.mesh.n_vertices}
 
     # --- for subclasses ------------------------------------------------------------------
 
@@ -173,8 +175,8 @@ class TabletopVectorEnv(VectorEnv):
         if self.max_episode_steps is not None:
             truncated |= stepping & (self._elapsed >= self.max_episode_steps)
         infos = {
-            "elements": np.full(n, self._infos_shape["elements"]),
-            "vertices": np.full(n, self._infos_shape["vertices"]),
+            "elements": np.full(n, self._mesh_counts["elements"]),
+            "vertices": np.full(n, self._mesh_counts["vertices"]),
             "substeps": self._substeps.copy(),
             "contact_force": contact_force,
             "diverged": diverged.copy(),
