@@ -5,12 +5,14 @@ scene (the same mesh and settings, each its own state) whose arrays are rows of
 stacked arrays (``x (N, V, d)``, ...), so that
 :func:`~gradelastic_env.sim.advance.advance_batch_parallel` steps every copy in one
 call, spread over the threads (``numba.set_num_threads``; one thread or one copy:
-:func:`~gradelastic_env.sim.advance.advance_batch`, the same kernel without threads). Each copy's kernel sees exactly what its world would pass
-on its own, so a copy evolves bit for bit as a single world does.
+:func:`~gradelastic_env.sim.advance.advance_batch`, the same kernel without
+threads). Each copy's kernel sees exactly what its world would pass on its own, so
+a copy evolves bit for bit as a single world does.
 
 The batch runs the common case of :meth:`World.step` for all copies at once: the
-sub-step plan, the energy guard, the rollback copy and the bookkeeping, vectorised
-over copies with the same arithmetic (:func:`~gradelastic_env.sim.stepping.guard_limit`,
+sub-step plan, the energy guard, the rollback copy and the bookkeeping, in two
+kernels over the copies (``_plan``, ``_finish``) with the same scalar kernels
+(:func:`~gradelastic_env.sim.stepping.guard_limit`,
 :func:`~gradelastic_env.sim.stepping.substeps_to_travel`). Whatever is rare is left to
 the copy's own world: a copy whose step diverged, overflowed its self-contact
 candidate list or outran its travel bound is restored to its state before the step
