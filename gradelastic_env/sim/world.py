@@ -99,9 +99,6 @@ _VALID, _COUNT, _OVERFLOW, _TANGLED = 0, 1, 2, 3
 # (module constants, so a batch's kernels can read them).
 CLOCK_TIME, CLOCK_ELASTIC, CLOCK_KINETIC, CLOCK_VMAX, CLOCK_BUDGET = 0, 1, 2, 3, 4
 FLAG_SUMMARY, FLAG_TOUCHING, FLAG_CAP_HITS = 0, 1, 2
-_CLOCK = {"time": CLOCK_TIME, "elastic": CLOCK_ELASTIC, "kinetic": CLOCK_KINETIC,
-          "vmax": CLOCK_VMAX, "budget": CLOCK_BUDGET}
-_FLAGS = {"summary": FLAG_SUMMARY, "touching": FLAG_TOUCHING, "cap_hits": FLAG_CAP_HITS}
 
 
 class World(WorldBase):
@@ -326,8 +323,8 @@ class World(WorldBase):
         n_bodies = int(self._element_body.max()) + 1
         self._body_tangled = new("body_tangled", (n_bodies,), np.int64)
         self._rot_acc = new("rot_acc", (n_bodies, 9))
-        self._clock = new("clock", (len(_CLOCK),))
-        self._flags = new("flags", (len(_FLAGS),), np.int64)
+        self._clock = new("clock", (CLOCK_BUDGET + 1,))
+        self._flags = new("flags", (FLAG_CAP_HITS + 1,), np.int64)
         self._backup: WorldState | None = None
         self._summary = None
         # Energy budget since the state was last set from outside (see step()).
@@ -344,56 +341,56 @@ class World(WorldBase):
     @property
     def time(self) -> float:
         """World time [s]."""
-        return float(self._clock[_CLOCK["time"]])
+        return float(self._clock[CLOCK_TIME])
 
     @time.setter
     def time(self, value: float) -> None:
-        self._clock[_CLOCK["time"]] = value
+        self._clock[CLOCK_TIME] = value
 
     @property
     def _summary(self) -> tuple[float, float, float] | None:
         """``(elastic, kinetic, vmax)`` of the current state, as the last step's kernel
         returned them; None after anything that changes the state from outside."""
-        if not self._flags[_FLAGS["summary"]]:
+        if not self._flags[FLAG_SUMMARY]:
             return None
         c = self._clock
-        return c[_CLOCK["elastic"]], c[_CLOCK["kinetic"]], c[_CLOCK["vmax"]]
+        return c[CLOCK_ELASTIC], c[CLOCK_KINETIC], c[CLOCK_VMAX]
 
     @_summary.setter
     def _summary(self, value) -> None:
         if value is None:
-            self._flags[_FLAGS["summary"]] = 0
+            self._flags[FLAG_SUMMARY] = 0
             return
-        self._clock[_CLOCK["elastic"]], self._clock[_CLOCK["kinetic"]], self._clock[
-            _CLOCK["vmax"]] = value
-        self._flags[_FLAGS["summary"]] = 1
+        c = self._clock
+        c[CLOCK_ELASTIC], c[CLOCK_KINETIC], c[CLOCK_VMAX] = value
+        self._flags[FLAG_SUMMARY] = 1
 
     @property
     def _budget(self) -> float:
-        return self._clock[_CLOCK["budget"]]
+        return self._clock[CLOCK_BUDGET]
 
     @_budget.setter
     def _budget(self, value: float) -> None:
-        self._clock[_CLOCK["budget"]] = value
+        self._clock[CLOCK_BUDGET] = value
 
     @property
     def _touching(self) -> bool:
         """The manipulator touched the body in the last step."""
-        return bool(self._flags[_FLAGS["touching"]])
+        return bool(self._flags[FLAG_TOUCHING])
 
     @_touching.setter
     def _touching(self, value: bool) -> None:
-        self._flags[_FLAGS["touching"]] = value
+        self._flags[FLAG_TOUCHING] = value
 
     @property
     def rotation_cap_hits(self) -> int:
         """3D rotation solves of the last step that hit the iteration cap (see
         :attr:`StepResult.rotation_cap_hits`)."""
-        return int(self._flags[_FLAGS["cap_hits"]])
+        return int(self._flags[FLAG_CAP_HITS])
 
     @rotation_cap_hits.setter
     def rotation_cap_hits(self, value: int) -> None:
-        self._flags[_FLAGS["cap_hits"]] = value
+        self._flags[FLAG_CAP_HITS] = value
 
     def _manipulator_bundle(self) -> tuple:
         m = self.manipulator
