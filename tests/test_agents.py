@@ -203,7 +203,7 @@ def test_native_vec_env_trains_the_same_model_as_dummy_vec_env(tmp_path, capsys)
     a = PPO.load(native / "model.zip", device="cpu").policy.state_dict()
     b = PPO.load(dummy / "model.zip", device="cpu").policy.state_dict()
     for key in a:
-        torch.testing.assert_close(a[key], b[key], rtol=0, atol=1e-6, msg=key)
+        assert torch.equal(a[key], b[key]), key  # the same bits (measured: 0 difference)
 
 
 def test_unknown_vec_env(capsys):

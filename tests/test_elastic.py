@@ -412,7 +412,7 @@ def test_volume_energy_spares_volume_preserving_strain_and_charges_volume_change
     f0, e0 = kern.forces(x0 * stretch)
     f5, e5 = kern.forces(x0 * stretch, volume_stiffness=5.0)
     np.testing.assert_allclose(f5, f0, rtol=0, atol=1e-13 * np.abs(f0).max())  # 2e-14
-    assert e5 == pytest.approx(e0, rel=1e-13)
+    assert e5 == e0  # J = 1: the volume energy adds nothing (measured: equal, 2D and 3D)
     squash = np.ones(dim)
     squash[1] = 0.7  # J = 0.7: ½ κ (J - 1)² more, and a force that opens it
     f0, e0 = kern.forces(x0 * squash)
