@@ -232,10 +232,9 @@ class WorldBatch:
         return result
 
     def _material(self) -> tuple:
-        """The material bundle with the creep rate in place of ``creep · dt`` (the
-        kernel multiplies by each copy's sub-step, as World._material does)."""
-        m = self.template._material(1.0)
-        return m[:4] + (float(self.template.plasticity.creep) if m[2] else 0.0,) + m[5:]
+        """The material bundle with the creep rate in place of ``creep · dt``: the
+        world's own for a sub-step of 1 (exact), the kernel multiplying by each copy's."""
+        return self.template._material(1.0)
 
     def _step_alone(self, c: int, T: float, result: BatchStepResult) -> None:
         """Copy ``c`` back to its state before the batch's step, then stepped by its own
