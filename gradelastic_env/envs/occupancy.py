@@ -116,7 +116,9 @@ def _inside_from_crossings(crossings, out):
 
 
 def _check_surface(positions, triangles):
-    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    # Fresh arrays: numba compiles a read-only array (a mesh's rest positions) as
+    # another type; a copy of a body's surface costs microseconds.
+    positions = np.array(positions, dtype=np.float64, order="C")
     if positions.ndim != 2 or positions.shape[1] != 3:
         raise ValueError(f"positions must have shape (V, 3), got {positions.shape}")
     tris = np.asarray(triangles)
@@ -124,7 +126,7 @@ def _check_surface(positions, triangles):
         raise ValueError(f"triangles must be an integer array of shape (T, 3), got {tris.dtype} {tris.shape}")
     if tris.size and (tris.min() < 0 or tris.max() >= len(positions)):
         raise ValueError(f"triangles index vertices 0..{len(positions) - 1}, got {tris.min()}..{tris.max()}")
-    return positions, np.ascontiguousarray(tris, dtype=np.int64)
+    return positions, np.array(tris, dtype=np.int64, order="C")
 
 
 def _check_grid_frame(origin, voxel_size, shape):

@@ -199,7 +199,8 @@ def _orient_outward(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 def unit_sphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """An icosphere of radius 1: ``(vertices (V, 3), triangles (T, 3))``, outward;
     the vertices are also the normals. 2 subdivisions: 162 vertices, 320 triangles.
-    Cached: build once, scale and move per frame (do not modify the arrays)."""
+    Cached: build once, scale and move per frame (do not modify the arrays; they are
+    left writeable because numba compiles a read-only array as another type)."""
     t = (1.0 + math.sqrt(5.0)) / 2.0
     verts = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
              (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
@@ -225,8 +226,6 @@ def unit_sphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
         faces = new_faces
     vertices = np.array(verts, dtype=np.float64)
     triangles = _orient_outward(vertices, np.array(faces, dtype=np.int64))
-    vertices.flags.writeable = False
-    triangles.flags.writeable = False
     return vertices, triangles
 
 
@@ -234,7 +233,8 @@ def unit_sphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
 def unit_cylinder(segments: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A vertical cylinder of radius 1 from ``z = 0`` to ``z = 1`` with a top cap and no
     bottom (it stands on the table): ``(vertices, triangles, normals)``, outward. The
-    side and the cap have their own vertices so the rim stays sharp. Cached."""
+    side and the cap have their own vertices so the rim stays sharp. Cached, as
+    :func:`unit_sphere`."""
     angle = 2.0 * np.pi * np.arange(segments) / segments
     ring = np.stack([np.cos(angle), np.sin(angle), np.zeros(segments)], axis=1)
     top = ring + [0.0, 0.0, 1.0]
@@ -247,8 +247,6 @@ def unit_cylinder(segments: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarra
                            np.stack([bottom_i, segments + n, top_i], axis=1)])
     cap = np.stack([np.full(segments, centre_i), cap_i, 2 * segments + n], axis=1)
     triangles = _orient_outward(vertices, np.concatenate([side, cap]).astype(np.int64))
-    for arr in (vertices, triangles, normals):
-        arr.flags.writeable = False
     return vertices, triangles, normals
 
 
@@ -582,7 +580,7 @@ class FrameRenderer3D:
     def to_pixels(self, points) -> tuple[np.ndarray, np.ndarray]:
         """World points ``(N, 3)`` to pixel coordinates ``(N, 2)`` as (column, row), and
         their depth ``(N,)`` (-1 for points behind the eye)."""
-        points = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
+        points = np.array(np.atleast_2d(points), dtype=np.float64, order="C")
         out = np.empty((len(points), 3))
         _project(points, self._eye, *self._axes, self._focal, *self._centre, out)
         return out[:, :2], out[:, 2]
@@ -622,7 +620,9 @@ class FrameRenderer3D:
     # ----------------------------------------------------------------- inputs
 
     def _body(self, positions, triangles):
-        positions = np.ascontiguousarray(positions, dtype=np.float64)
+        # A fresh array (a few microseconds): numba compiles a read-only array (a mesh's
+        # rest positions) as another type, so kernels see one kind only.
+        positions = np.array(positions, dtype=np.float64, order="C")
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise ValueError(f"positions must have shape (V, 3), got {positions.shape}")
         if triangles is not self._triangles_seen or len(positions) != self._triangles_seen_for:
@@ -633,7 +633,7 @@ class FrameRenderer3D:
             if tris.size and (tris.min() < 0 or tris.max() >= len(positions)):
                 raise ValueError(
                     f"triangles index vertices 0..{len(positions) - 1}, got {tris.min()}..{tris.max()}")
-            self._triangles = np.ascontiguousarray(tris, dtype=np.int64)
+            self._triangles = np.array(tris, dtype=np.int64, order="C")
             self._triangles_seen, self._triangles_seen_for = triangles, len(positions)
         return positions, self._triangles
 
@@ -696,14 +696,14 @@ class FrameRenderer3D:
 
     @staticmethod
     def _check_mesh(positions, triangles, name):
-        positions = np.ascontiguousarray(positions, dtype=np.float64)
+        positions = np.array(positions, dtype=np.float64, order="C")
         tris = np.asarray(triangles)
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise ValueError(f"{name} positions must have shape (V, 3), got {positions.shape}")
         if tris.ndim != 2 or tris.shape[1] != 3 or not np.issubdtype(tris.dtype, np.integer) or (
                 tris.size and (tris.min() < 0 or tris.max() >= len(positions))):
             raise ValueError(f"{name} triangles must be integers (T, 3) indexing the positions")
-        return positions, np.ascontiguousarray(tris, dtype=np.int64)
+        return positions, np.array(tris, dtype=np.int64, order="C")
 
     def _lit_target(self, positions, triangles):
         normals = np.empty_like(positions)
