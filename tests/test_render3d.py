@@ -4,6 +4,7 @@ argument checks, determinism) and the voxeliser (volumes, inside/outside, IoU)."
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -228,6 +229,7 @@ def test_bad_camera_values_name_camera_and_the_allowed_forms(camera, match):
         (lambda r, x, t: r.draw(x[:, :2], t), "positions"),
         (lambda r, x, t: r.draw(x, t.astype(float)), "integer"),
         (lambda r, x, t: r.draw(x, t, goal_point=(0, 0, 0, 0)), "goal_point"),
+        (lambda r, x, t: r.draw(x, t, goal_point=(0, 0), goal_radius="big"), "goal_radius"),
         (lambda r, x, t: r.draw(x, t, target={"grid": np.ones((2, 2, 2), bool)}), "target dict"),
     ],
 )
@@ -245,6 +247,17 @@ def test_bad_draw_arguments(call, match):
 def test_bad_renderer_settings(kwargs, match):
     with pytest.raises(ValueError, match=match):
         FrameRenderer3D(**kwargs)
+
+
+def test_pixels_and_table_points_round_trip_and_the_renderer_pickles():
+    renderer = FrameRenderer3D(120, 90, camera="iso")
+    for point in ((0.3, -0.4), (-0.7, 0.6)):
+        (col, row), = renderer.to_pixels(np.array([*point, 0.0]))[0]
+        assert renderer.table_point(col, row) == pytest.approx(point)
+    assert renderer.table_point(0.0, -1000.0) is None  # far above the horizon
+    x, tris = body("ball")
+    copy = pickle.loads(pickle.dumps(renderer))
+    assert np.array_equal(copy.draw(x, tris, text="a"), renderer.draw(x, tris, text="a"))
 
 
 def test_non_finite_vertices_are_skipped_not_drawn_as_garbage():

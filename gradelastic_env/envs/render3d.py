@@ -4,7 +4,7 @@ No OpenGL, no display, no GPU: the triangles are rasterised by ``@njit(cache=Tru
 kernels over arrays (one thread), Pillow only draws the caption. The scene is a body
 (a closed triangle surface) on a table, a rigid manipulator (a vertical cylinder
 standing on the table, or a sphere), a goal disc on the table and, optionally, a
-target shape drawn as a translucent hint with its outline.
+target shape drawn as a translucent (flat tinted) hint with its outline.
 
 Conventions:
 
@@ -470,9 +470,10 @@ def _draw_goal(table_xy, table, image, gx, gy, radius, ring, colour, fill_alpha)
 
 
 @njit(cache=True)
-def _blend_target(target_z, target_rgb, zbuf, image, alpha, outline):
-    """Overlay the target's nearest surface where it is in front of the scene, and its
-    outline (pixels on the edge of its coverage) everywhere, so it shows through."""
+def _blend_target(target_z, target_rgb, zbuf, image, alpha, outline, margin):
+    """Overlay the target's nearest surface where it is in front of the scene by more
+    than ``margin`` (so a target that coincides with the body does not flicker through
+    it), and its outline (the edge of its coverage) everywhere, so it shows through."""
     height, width = zbuf.shape
     for py in range(height):
         for px in range(width):
@@ -486,7 +487,7 @@ def _blend_target(target_z, target_rgb, zbuf, image, alpha, outline):
             if edge:
                 for k in range(3):
                     image[py, px, k] = outline[k]
-            elif tz < zbuf[py, px]:
+            elif tz < zbuf[py, px] - margin:
                 for k in range(3):
                     mixed = (1.0 - alpha) * image[py, px, k] + alpha * target_rgb[py, px, k]
                     image[py, px, k] = int(mixed + 0.5)
@@ -539,7 +540,7 @@ class FrameRenderer3D:
         light_direction=(-0.35, -0.5, 1.0),
         ambient: float = 0.35,
         cylinder_height: float | None = None,
-        smoothing: int = 2,
+        smoothing: int = 3,
     ):
         self.width = _positive_int(width, "render width", 16)
         self.height = _positive_int(height, "render height", 16)
@@ -562,7 +563,8 @@ class FrameRenderer3D:
         self._focal = (self.height / 2.0) / math.tan(math.radians(self.camera.fov_deg) / 2.0)
         self._centre = (self.width / 2.0, self.height / 2.0)
         self._build_table()
-        self._triangles_seen = None  # the last body triangles checked, by identity
+        self._triangles_seen = None  # the last body triangles checked, by identity ...
+        self._triangles_seen_for = -1  # ... for this many vertices
         self._target_cache = None
         self._text_cache = None
 
@@ -664,8 +666,10 @@ class FrameRenderer3D:
         raise ValueError(f"manipulator kind must be 'cylinder' or 'sphere', got {kind!r}")
 
     def _target(self, target):
-        """``(positions, triangles, colours)`` of the target surface, or None; a voxel
-        grid is turned into its boundary surface once per distinct grid."""
+        """``(positions, triangles, colours, margin)`` of the target surface, or None; a
+        voxel grid is turned into its boundary surface once per distinct grid. Where
+        the target is nearer than the scene by less than ``margin`` it is not tinted
+        (half a voxel for a grid: the body's own voxels coincide with it at rest)."""
         if target is None:
             return None
         if not isinstance(target, dict):
@@ -679,7 +683,7 @@ class FrameRenderer3D:
                     and np.array_equal(cache[2], grid):
                 return cache[3]
             positions, triangles = voxel_surface(grid, target["origin"], target["voxel_size"])
-            result = self._lit_target(positions, triangles)
+            result = self._lit_target(positions, triangles) + (0.5 * key[1],)
             self._target_cache = ("grid", key, grid.copy(), result)
             return result
         if set(target) == {"positions", "triangles"}:
@@ -688,7 +692,7 @@ class FrameRenderer3D:
                     and cache[2].shape == positions.shape and np.array_equal(cache[2], positions):
                 return cache[3]
             checked_positions, triangles = self._check_mesh(positions, target["triangles"], "target")
-            result = self._lit_target(checked_positions, triangles)
+            result = self._lit_target(checked_positions, triangles) + (1e-3 * self.arena_half,)
             self._target_cache = ("mesh", target["triangles"], positions.copy(), result)
             return result
         raise ValueError("target dict must have the keys {'grid', 'origin', 'voxel_size'} or "
@@ -706,11 +710,9 @@ class FrameRenderer3D:
         return positions, np.array(tris, dtype=np.int64, order="C")
 
     def _lit_target(self, positions, triangles):
-        normals = np.empty_like(positions)
-        _vertex_normals(positions, triangles, normals)
-        colours = np.empty_like(positions)
-        _lit_colours(normals, np.tile(np.array(GOAL, dtype=np.float64), (len(positions), 1)),
-                     self.light, self.ambient, colours)
+        # One flat colour: a voxel target's staircase in and out of the smooth body
+        # would read as stripes if it were lit; its outline carries the shape.
+        colours = np.tile(np.array(GOAL, dtype=np.float64), (len(positions), 1))
         return positions, triangles, colours
 
     def _caption(self, text):
@@ -728,14 +730,13 @@ class FrameRenderer3D:
     def _scene_depth(self, positions, triangles, manipulator):
         """The depth buffer (float64, inf where nothing) of table, body, manipulator."""
         zbuf = self._table_depth.copy()
-        dummy = np.empty((1, 1, 3), dtype=np.uint8)
-        no_colour = np.empty((1, 3))
-        for points, tris in ((positions, triangles), manipulator[:2] if manipulator else (None, None)):
-            if points is None:
-                continue
+        no_image = np.empty((1, 1, 3), dtype=np.uint8)
+        no_colours = np.empty((1, 3))
+        surfaces = [(positions, triangles)] + ([manipulator[:2]] if manipulator is not None else [])
+        for points, tris in surfaces:
             screen = np.empty((len(points), 3))
-            _project(np.ascontiguousarray(points), self._eye, *self._axes, self._focal, *self._centre, screen)
-            _rasterise(screen, tris, no_colour, True, zbuf, dummy, False)
+            _project(points, self._eye, *self._axes, self._focal, *self._centre, screen)
+            _rasterise(screen, tris, no_colours, True, zbuf, no_image, False)
         return zbuf
 
     def depth(self, positions, triangles, manipulator=None) -> np.ndarray:
@@ -789,7 +790,8 @@ class FrameRenderer3D:
             goal = np.asarray(goal_point, dtype=np.float64).ravel()
             if goal.shape not in ((2,), (3,)) or not np.all(np.isfinite(goal)):
                 raise ValueError(f"goal_point must be None or 2 or 3 finite numbers, got {goal_point!r}")
-            if not (np.isfinite(goal_radius) and goal_radius >= 0):
+            if isinstance(goal_radius, bool) or not isinstance(goal_radius, (int, float, np.number)) or not (
+                    np.isfinite(goal_radius) and goal_radius >= 0):
                 raise ValueError(f"goal_radius must be a finite number >= 0, got {goal_radius!r}")
             radius = max(float(goal_radius), 0.04 * self.arena_half)
             _draw_goal(self._table_xy, self._table, image, goal[0], goal[1], radius, 0.25 * radius,
@@ -827,14 +829,14 @@ class FrameRenderer3D:
             _rasterise(screen, tris, colours, True, zbuf, image, True)
 
         if target_mesh is not None:
-            points, tris, colours = target_mesh
+            points, tris, colours, margin = target_mesh
             target_z = np.full((self.height, self.width), np.inf)
             target_rgb = np.zeros((self.height, self.width, 3), dtype=np.uint8)
             screen = np.empty((len(points), 3))
             _project(points, *project_args, screen)
             _rasterise(screen, tris, colours, False, target_z, target_rgb, True)
             _blend_target(target_z, target_rgb, zbuf, image, TARGET_ALPHA,
-                          np.array([int(0.6 * c) for c in GOAL], dtype=np.int64))
+                          np.array([int(0.6 * c) for c in GOAL], dtype=np.int64), margin)
 
         if text:
             rows, cols, coverage = self._caption(text)
