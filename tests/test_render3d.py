@@ -18,6 +18,7 @@ from gradelastic_env.envs.render3d import (
     FrameRenderer3D,
     camera_from,
     unit_sphere,
+    vertex_strain_3d,
 )
 from gradelastic_env.sim.contact import surface_triangles
 from gradelastic_env.sim.mesh import build_mesh
@@ -267,6 +268,30 @@ def test_non_finite_vertices_are_skipped_not_drawn_as_garbage():
     broken[::7] = np.nan
     frame = renderer.draw(broken, tris, vertex_strain=np.full(len(x), np.nan))
     assert frame.shape == (64, 64, 3)
+
+
+def test_vertex_strain_is_zero_under_rigid_motion_and_grows_with_stretch():
+    mesh = build_mesh(make_shape("ball", 3, 8), voxel_size=VOXEL, grade=1)
+    x = mesh.rest_positions
+    axis, angle = np.array([1.0, 2.0, 2.0]) / 3.0, 0.8
+    w, (qx, qy, qz) = math.cos(angle / 2), math.sin(angle / 2) * axis
+    rotation = np.array([
+        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)],
+        [2 * (qx * qy + w * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - w * qx)],
+        [2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy)],
+    ])
+    quaternions = np.tile([w, qx, qy, qz], (mesh.n_elements, 1))
+    moved = x @ rotation.T + [0.3, -0.2, 0.1]
+    assert np.allclose(vertex_strain_3d(mesh, moved, quaternions), 0.0, atol=1e-12)
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (mesh.n_elements, 1))
+    small = vertex_strain_3d(mesh, x * [1.05, 1.0, 1.0], identity)
+    large = vertex_strain_3d(mesh, x * [1.2, 1.0, 1.0], identity)
+    assert small.shape == (mesh.n_vertices,)
+    assert np.all(small > 0) and np.all(large > small)
+    with pytest.raises(ValueError, match="rotations"):
+        vertex_strain_3d(mesh, x, identity[:, :3])
+    with pytest.raises(ValueError, match="3D mesh"):
+        vertex_strain_3d(build_mesh(make_shape("ball", 2, 8)), x[:, :2], identity)
 
 
 # --------------------------------------------------------------------------- voxeliser

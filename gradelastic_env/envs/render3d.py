@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit
 from PIL import Image, ImageDraw
 
+from ..sim.mesh import Mesh
 from .occupancy import voxel_surface
 from .render import ARENA, BACKGROUND, GOAL, MANIPULATOR, RELAXED, STRAINED
 
@@ -57,6 +58,7 @@ __all__ = [
     "camera_from",
     "unit_cylinder",
     "unit_sphere",
+    "vertex_strain_3d",
 ]
 
 BACKGROUND_DEPTH = np.inf
@@ -180,6 +182,47 @@ def camera_from(camera, arena_half: float = 1.0, aspect: float = 1.0) -> Camera:
     if np.linalg.norm(np.cross(view / np.linalg.norm(view), up)) < 1e-6 * np.linalg.norm(up) or not any(up):
         raise _camera_error(f"up {up} must not be parallel to the view direction {tuple(view)}")
     return Camera(eye, target, up, float(fov))
+
+
+def vertex_strain_3d(mesh: Mesh, x, rotations, rest_offsets=None) -> np.ndarray:
+    """Per-vertex strain ``(V,)`` of a 3D mesh at positions ``x (V, 3)``: each element's
+    ``sqrt(sum |p_i - R q_i|^2 / sum |q_i|^2)`` (``p_i`` offsets from the element's mean,
+    ``R`` its rotation), averaged over the elements that share the vertex.
+
+    ``rotations (E, 4)`` are the model's own unit quaternions ``(w, x, y, z)`` (a world's
+    ``rotations``), so a rigid motion has zero strain and no rotation is re-extracted
+    here; ``rest_offsets`` default to the mesh's (pass the world's when plasticity moves
+    them). Vectorised NumPy: a few bincounts per frame. Divide by a strain scale (the 2D
+    renderer uses 0.25) before :meth:`FrameRenderer3D.draw`, which clips to [0, 1].
+    """
+    if mesh.dim != 3:
+        raise ValueError(f"vertex_strain_3d needs a 3D mesh, got dim={mesh.dim}")
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape != (mesh.n_vertices, 3):
+        raise ValueError(f"x must have shape ({mesh.n_vertices}, 3), got {x.shape}")
+    q_rot = np.asarray(rotations, dtype=np.float64)
+    if q_rot.shape != (mesh.n_elements, 4):
+        raise ValueError(f"rotations must have shape ({mesh.n_elements}, 4) (w, x, y, z), got {q_rot.shape}")
+    q = mesh.element_rest_offsets if rest_offsets is None else np.asarray(rest_offsets, dtype=np.float64)
+    entry, n = mesh.entry_element, mesh.n_elements
+    counts = np.diff(mesh.element_offsets)
+    xe = x[mesh.element_vertices]
+    centre = np.stack([np.bincount(entry, weights=xe[:, k], minlength=n) for k in range(3)], axis=1)
+    p = xe - (centre / counts[:, None])[entry]
+    w, qx, qy, qz = q_rot.T
+    # The rotation matrix of each element's quaternion (sim.elastic.quat_to_matrix).
+    rotation = np.stack([
+        1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy),
+        2 * (qx * qy + w * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - w * qx),
+        2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy),
+    ], axis=1).reshape(n, 3, 3)
+    rq = np.einsum("nij,nj->ni", rotation[entry], q)
+    residual = np.bincount(entry, weights=((p - rq) ** 2).sum(axis=1), minlength=n)
+    rest = np.bincount(entry, weights=(q**2).sum(axis=1), minlength=n)
+    element = np.sqrt(residual / rest)
+    total = np.bincount(mesh.element_vertices, weights=element[entry], minlength=mesh.n_vertices)
+    shared = np.bincount(mesh.element_vertices, minlength=mesh.n_vertices)
+    return total / np.maximum(shared, 1)
 
 
 # --------------------------------------------------------------------------- meshes
