@@ -341,6 +341,20 @@ def test_columns_through_edges_and_vertices_count_once():
             assert column.all() or not column.any(), (i, j)
 
 
+def test_overlapping_surfaces_count_their_union_and_non_finite_triangles_are_dropped():
+    # Two closed cubes that overlap (as a body that has pushed into itself): the signed
+    # crossings give winding 2 in the overlap, still inside, never a hole.
+    first, faces = voxel_surface(np.ones((1, 1, 1), bool), (0, 0, 0), 1.0)
+    points = np.concatenate([first, first + 0.5])
+    both = np.concatenate([faces, faces + len(first)])
+    frame = dict(origin=(-0.2, -0.2, -0.2), voxel_size=0.1, shape=(20, 20, 20))
+    union = occupancy(first, faces, **frame) | occupancy(first + 0.5, faces, **frame)
+    assert np.array_equal(occupancy(points, both, **frame), union)
+    broken = points.copy()
+    broken[len(first):] = np.nan  # the second cube diverged
+    assert np.array_equal(occupancy(broken, both, **frame), occupancy(first, faces, **frame))
+
+
 def test_triangulated_sphere_volume():
     radius = 0.5
     unit, faces = unit_sphere(3)

@@ -67,6 +67,10 @@ def _winding_crossings(positions, triangles, origin, voxel_size, nx, ny, nz, cro
     ox, oy, oz = origin[0], origin[1], origin[2]
     for t in range(triangles.shape[0]):
         a, b, c = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+        if not (np.isfinite(positions[a, 0] + positions[a, 1] + positions[a, 2])
+                and np.isfinite(positions[b, 0] + positions[b, 1] + positions[b, 2])
+                and np.isfinite(positions[c, 0] + positions[c, 1] + positions[c, 2])):
+            continue  # a diverged vertex: its triangles are dropped, not cast as garbage
         area = _edge(xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1])
         if area == 0.0:
             continue  # vertical in z: a ray along z does not cross it
