@@ -27,7 +27,8 @@ Conventions:
   with ``l`` the unit direction *towards* the light and per-vertex normals (smooth,
   Gouraud). The body's colour runs linearly from the 2D renderer's relaxed colour
   (strain 0) to its strained colour (strain 1). The table gets a soft shadow of the
-  body and the manipulator, cast along the light.
+  body and the manipulator, cast along the light (on the table only: no shadow falls
+  on the body or the manipulator).
 
 ``camera`` accepts ``None`` (the default view, from the front at 45 degrees down),
 one of :data:`CAMERA_PRESETS` (``"default"``, ``"front"``, ``"top"``, ``"iso"``), a
@@ -593,7 +594,8 @@ class FrameRenderer3D:
         if light.shape != (3,) or not np.all(np.isfinite(light)) or light[2] <= 0:
             raise ValueError(f"light_direction must be 3 finite numbers with z > 0, got {light_direction!r}")
         self.light = light / np.linalg.norm(light)
-        if isinstance(ambient, bool) or not isinstance(ambient, (int, float)) or not 0.0 <= ambient <= 1.0:
+        if isinstance(ambient, bool) or not isinstance(ambient, (int, float, np.number)) or not (
+                0.0 <= ambient <= 1.0):
             raise ValueError(f"ambient must be a number in [0, 1], got {ambient!r}")
         self.ambient = float(ambient)
         self.smoothing = _positive_int(smoothing, "smoothing", 0)
@@ -624,7 +626,7 @@ class FrameRenderer3D:
 
     def to_pixels(self, points) -> tuple[np.ndarray, np.ndarray]:
         """World points ``(N, 3)`` to pixel coordinates ``(N, 2)`` as (column, row), and
-        their depth ``(N,)`` (-1 for points behind the eye)."""
+        their depth ``(N,)`` (-1 for points behind the eye or nearer than ``NEAR``)."""
         points = np.array(np.atleast_2d(points), dtype=np.float64, order="C")
         out = np.empty((len(points), 3))
         _project(points, self._eye, *self._axes, self._focal, *self._centre, out)
