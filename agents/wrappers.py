@@ -7,6 +7,8 @@ action is read, never the environment's dynamics, reward or success test.
   policy's action back into the world. A push toward the goal is then always
   "+x" and getting behind the body always "-x", whatever the goal's direction,
   so one behaviour serves every goal instead of being relearned per direction.
+- ``goal_frame_3d`` (Push3D): ``goal_frame`` in the table's plane, the frame turned
+  about the vertical, the surface vertices' heights kept beside them.
 - ``shape_frame`` (Shape): the same idea for Shape-v0. The frame is the
   target's own: centred on the body's centre of mass, its x axis along the
   target's narrow direction (where it must be pressed), fixed for the episode
@@ -33,9 +35,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-__all__ = ["GoalFrame", "ShapeFrame", "GoalFrameVector", "ShapeFrameVector",
-           "GoalFrameTransform", "ShapeFrameTransform", "WRAPPERS", "VECTOR_WRAPPERS",
-           "apply_wrappers", "apply_vector_wrappers"]
+__all__ = ["GoalFrame", "GoalFrame3D", "ShapeFrame", "GoalFrameVector", "GoalFrame3DVector",
+           "ShapeFrameVector", "GoalFrameTransform", "GoalFrame3DTransform",
+           "ShapeFrameTransform", "WRAPPERS", "VECTOR_WRAPPERS", "apply_wrappers",
+           "apply_vector_wrappers"]
 
 
 def _rotate(cos, sin, v):
@@ -122,6 +125,33 @@ class GoalFrameTransform(_FrameTransform):
 
     def act(self, actions):
         return _unrotate(self._cos, self._sin, self._actions(actions)).astype(np.float32)
+
+
+class GoalFrame3DTransform(GoalFrameTransform):
+    """The ``goal_frame_3d`` transform (see :class:`GoalFrame3D`), batch-first: the
+    frame of :class:`GoalFrameTransform` turned about the vertical; heights kept."""
+
+    def __init__(self, raw_space: spaces.Box, num_envs: int):
+        _FrameTransform.__init__(self, raw_space, num_envs)
+        self._s3 = raw_space.shape[0] - 14  # 3 S surface coordinates
+        self._s2 = 0  # the planar part is handed to the 2D transform without a surface
+        self.observation_space = spaces.Box(-2.0, 2.0, shape=(13 + self._s3,), dtype=np.float32)
+        self._cos = np.ones(num_envs)
+        self._sin = np.zeros(num_envs)
+
+    def observe(self, obs, rows=None):
+        s3 = self._s3
+        surface = obs[:, :s3].reshape(len(obs), -1, 3).astype(np.float64)
+        m, mv, c, cv = (obs[:, s3 + 3 * i: s3 + 3 * i + 3].astype(np.float64) for i in range(4))
+        g = obs[:, s3 + 12: s3 + 14].astype(np.float64)
+        # the 2D transform's layout: (circle, velocity, centre, velocity, goal) in the
+        # table's plane, then the surface with its heights beside it
+        flat = np.concatenate([m[:, :2], mv[:, :2], c[:, :2], cv[:, :2], g], axis=1)
+        head = super().observe(flat, rows)[:, :13]
+        cos, sin = self._cos[self._rows(rows)], self._sin[self._rows(rows)]
+        planar = _rotate(cos, sin, surface[..., :2] - c[:, None, :2])
+        shape = np.concatenate([planar, surface[..., 2:]], axis=2).reshape(len(obs), -1)
+        return np.concatenate([head, np.clip(shape, -2.0, 2.0).astype(np.float32)], axis=1)
 
 
 SHAPE_ANGLES = 16
@@ -298,6 +328,17 @@ class GoalFrame(_SingleFrame):
     transform = GoalFrameTransform
 
 
+class GoalFrame3D(_SingleFrame):
+    """Push3D-v0 observation and action in the body-to-goal frame, as
+    :class:`GoalFrame` in the table's plane (``R`` turns about the vertical):
+    indices 0 .. 12 as there (the cylinder, velocities, distance, centre of mass,
+    ``cos, sin``), then ``R (surface vertex - centre)`` in the plane and the vertex's
+    height, three numbers per observed surface vertex. Action: ``(ax, ay)`` in the push
+    frame; the env receives ``R^T a``."""
+
+    transform = GoalFrame3DTransform
+
+
 class ShapeFrame(_SingleFrame):
     """Shape-v0 observation and action in the target's frame.
 
@@ -338,14 +379,21 @@ class GoalFrameVector(_VectorFrame):
     transform = GoalFrameTransform
 
 
+class GoalFrame3DVector(_VectorFrame):
+    """:class:`GoalFrame3D` over every copy of a vector env (the same transform)."""
+
+    transform = GoalFrame3DTransform
+
+
 class ShapeFrameVector(_VectorFrame):
     """:class:`ShapeFrame` over every copy of a vector env (the same transform)."""
 
     transform = ShapeFrameTransform
 
 
-WRAPPERS = {"goal_frame": GoalFrame, "shape_frame": ShapeFrame}
-VECTOR_WRAPPERS = {"goal_frame": GoalFrameVector, "shape_frame": ShapeFrameVector}
+WRAPPERS = {"goal_frame": GoalFrame, "goal_frame_3d": GoalFrame3D, "shape_frame": ShapeFrame}
+VECTOR_WRAPPERS = {"goal_frame": GoalFrameVector, "goal_frame_3d": GoalFrame3DVector,
+                   "shape_frame": ShapeFrameVector}
 
 
 def apply_wrappers(env, names):

@@ -51,7 +51,8 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="levels of units allowed; 0 = one element per voxel (default: no cap)")
     mesh.add_argument("--json", action="store_true", help="print one JSON object")
     mesh.add_argument("--png", metavar="OUT", help="write a picture of a 2D mesh")
-    play = sub.add_parser("play", help="drive the circle of an environment with the mouse")
+    play = sub.add_parser("play", help="drive the manipulator of an environment with the "
+                          "mouse (the wheel sets the sphere's height in Shape3D)")
     play.add_argument("env_id", nargs="?", default="GradElastic/Push-v0",
                       help="a registered id (default GradElastic/Push-v0)")
     play.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -117,7 +118,6 @@ def parse_assignments(items: list[str]) -> dict:
 
 def _run_play(args: argparse.Namespace) -> int:
     import gymnasium as gym
-    import numpy as np
 
     from .envs import ENV_IDS
 
@@ -135,10 +135,7 @@ def _run_play(args: argparse.Namespace) -> int:
           f"{base.substeps} sub-steps per step; move the mouse, close the window to stop")
     while not viewer.closed and (args.steps is None or steps < args.steps):
         # Head for the mouse at up to full speed: the paper's Figure 7.
-        target = base._renderer.to_world(viewer.mouse())
-        delta = target - base.world.manipulator_position
-        action = np.clip(delta / (base._speed * base._dt), -1.0, 1.0)
-        _, _, terminated, truncated, _ = env.step(action)
+        _, _, terminated, truncated, _ = env.step(base.mouse_action(viewer))
         steps += 1
         if terminated or truncated:
             env.reset()

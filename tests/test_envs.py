@@ -25,7 +25,8 @@ def _rollout(env, seed, steps=25, action_seed=0):
     rng = np.random.default_rng(action_seed)
     out = [obs]
     for _ in range(steps):
-        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
         out.append(np.append(obs, reward))
         if terminated or truncated:
             break
@@ -83,12 +84,13 @@ def test_same_seed_same_rollout_and_other_seed_differs(env_id):
 def test_pickle_and_deepcopy_round_trip(env_id, clone):
     env = gym.make(env_id)
     env.reset(seed=1)
+    k = env.action_space.shape[0]
     for _ in range(5):
-        env.step(np.array([0.5, -0.5], dtype=np.float32))
+        env.step(np.array([0.5, -0.5, -0.2][:k], dtype=np.float32))
     other = clone(pickle.dumps(env)) if clone is pickle.loads else clone(env)
     for _ in range(10):
-        a = env.step(np.array([-0.3, 0.8], dtype=np.float32))
-        b = other.step(np.array([-0.3, 0.8], dtype=np.float32))
+        a = env.step(np.array([-0.3, 0.8, 0.1][:k], dtype=np.float32))
+        b = other.step(np.array([-0.3, 0.8, 0.1][:k], dtype=np.float32))
         assert np.array_equal(a[0], b[0]) and a[1] == b[1]
 
 
@@ -96,7 +98,9 @@ def test_pickle_and_deepcopy_round_trip(env_id, clone):
 def test_observations_are_float32_inside_bounds_over_random_rollouts(env_id):
     env = gym.make(env_id)
     space = env.observation_space
-    assert space.dtype == np.float32 and env.action_space.shape == (2,)
+    # Shape3D's sphere moves in 3D; every other manipulator in the table's plane
+    assert space.dtype == np.float32
+    assert env.action_space.shape == ((3,) if env_id == "GradElastic/Shape3D-v0" else (2,))
     for seed in range(3):
         obs, info = env.reset(seed=seed)
         env.action_space.seed(seed)
@@ -351,7 +355,7 @@ def test_rgb_array_frames(env_id):
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
     # not blank: several colours, the body's and the circle's among them
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 10
-    env.step(np.array([1.0, 1.0], dtype=np.float32))  # the circle moves: so does the frame
+    env.step(np.ones(env.action_space.shape, dtype=np.float32))  # the manipulator moves: so does the frame
     assert not np.array_equal(frame, env.render())
 
 
@@ -384,20 +388,22 @@ def test_vector_envs(mode):
     envs.close()
 
 
-def test_play_smoke_run_under_a_dummy_video_driver():
+@pytest.mark.parametrize("env_id", ["GradElastic/Push-v0", "GradElastic/Shape3D-v0"])
+def test_play_smoke_run_under_a_dummy_video_driver(env_id):
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
     proc = subprocess.run(
-        [sys.executable, "-m", "gradelastic_env.cli", "play", "GradElastic/Push-v0", "--steps", "15"],
+        [sys.executable, "-m", "gradelastic_env.cli", "play", env_id, "--steps", "15"],
         capture_output=True, text=True, env=env, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
     assert "sub-steps" in proc.stdout and "played 15 steps" in proc.stdout
 
 
-def test_human_render_mode_opens_a_window(monkeypatch):
+@pytest.mark.parametrize("env_id", ["GradElastic/Push-v0", "GradElastic/Push3D-v0"])
+def test_human_render_mode_opens_a_window(monkeypatch, env_id):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
-    env = gym.make("GradElastic/Push-v0", render_mode="human")
+    env = gym.make(env_id, render_mode="human")
     env.reset(seed=0)
     env.step(env.action_space.sample())
     assert env.unwrapped._viewer is not None

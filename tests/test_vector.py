@@ -46,7 +46,7 @@ def _run_both(native, sync, steps, seed=7, diverge_at=None):
         if t == diverge_at:  # copy 1 given a non-finite energy: its next step diverges
             for w in (native.unwrapped.envs[1].world, sync.envs[1].unwrapped.world):
                 w.set_positions(w.positions, np.full_like(w.positions, 1e200))
-        actions = rng.uniform(-1.0, 1.0, size=(N, 2)).astype(np.float32)
+        actions = rng.uniform(-1.0, 1.0, size=native.action_space.shape).astype(np.float32)
         got, expected = native.step(actions), sync.step(actions)
         for k, name in enumerate(("obs", "reward", "terminated", "truncated")):
             assert np.array_equal(got[k], expected[k]), f"step {t}: {name} differs"
@@ -79,6 +79,26 @@ def test_shape_is_bit_identical_to_sync_vector_env(mode):
     native, sync = _native_and_sync("GradElastic/Shape-v0", mode, max_episode_steps=8)
     seen = _run_both(native, sync, 20, seed=3, diverge_at=3)
     assert seen["truncated"] > 0 and seen["diverged"] == 1
+    native.close()
+    sync.close()
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_push3d_is_bit_identical_to_sync_vector_env(mode):
+    native, sync = _native_and_sync("GradElastic/Push3D-v0", mode, max_episode_steps=10,
+                                    goal_tolerance=0.6)
+    seen = _run_both(native, sync, 25, diverge_at=4)
+    assert seen["terminated"] > 0 and seen["truncated"] > 0 and seen["diverged"] == 1
+    native.close()
+    sync.close()
+
+
+def test_shape3d_is_bit_identical_to_sync_vector_env():
+    native, sync = _native_and_sync("GradElastic/Shape3D-v0", AutoresetMode.NEXT_STEP,
+                                    max_episode_steps=8)
+    seen = _run_both(native, sync, 18, seed=3, diverge_at=3)
+    assert seen["truncated"] > 0 and seen["diverged"] == 1
+    assert native.action_space.shape == (N, 3)
     native.close()
     sync.close()
 

@@ -17,6 +17,7 @@ N = 3
 # episodes that end within a few steps, both by success and by the time limit
 CASES = {
     "goal_frame": ("GradElastic/Push-v0", {"goal_tolerance": 0.6, "max_episode_steps": 12}),
+    "goal_frame_3d": ("GradElastic/Push3D-v0", {"goal_tolerance": 0.6, "max_episode_steps": 12}),
     "shape_frame": ("GradElastic/Shape-v0", {"success_threshold": 0.8, "max_episode_steps": 10}),
 }
 
@@ -69,3 +70,24 @@ def test_vector_form_refuses_actions_of_the_wrong_shape():
     with pytest.raises(ValueError, match=r"shape \(2,\)"):
         single.step(np.zeros(3, np.float32))
     venv.close()
+
+
+def test_goal_frame_3d_reads_the_push_frame_and_keeps_the_heights():
+    env = WRAPPERS["goal_frame_3d"](gym.make("GradElastic/Push3D-v0"))
+    obs, _ = env.reset(seed=2)
+    base = env.unwrapped
+    half = base._half
+    centre = base.body_centre()
+    d = base.goal - centre[:2]
+    assert obs[6] == pytest.approx(np.linalg.norm(d) / half, rel=1e-5)
+    # the observed surface: in-plane offsets of norm |x - c| in the plane, heights as they are
+    rest = obs[13:].reshape(-1, 3)
+    x = base.world.positions[base._surface]
+    np.testing.assert_allclose(np.linalg.norm(rest[:, :2], axis=1),
+                               np.linalg.norm(x[:, :2] - centre[:2], axis=1) / half, atol=1e-5)
+    np.testing.assert_allclose(rest[:, 2], x[:, 2] / half, atol=1e-6)
+    # "+x" in the frame drives the cylinder toward the goal
+    start = base.world.manipulator_position.copy()
+    env.step(np.array([1.0, 0.0], dtype=np.float32))
+    moved = base.world.manipulator_position[:2] - start[:2]
+    assert moved @ d / (np.linalg.norm(moved) * np.linalg.norm(d)) > 0.999

@@ -127,6 +127,26 @@ def run_vector(env_id: str, seconds: float) -> dict:
     }
 
 
+def _frames_per_second(env_id: str, seconds: float) -> float:
+    """``render()`` calls per second alone (``rgb_array`` at the default 256 x 256), on
+    the state after a few random steps (the first frame, which builds the renderer,
+    not counted)."""
+    env = gym.make(env_id, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    env.render()
+    done, start = 0, time.perf_counter()
+    while True:
+        env.render()
+        done += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds and done >= 10:
+            env.close()
+            return done / elapsed
+
+
 def run_env(quick: bool = False, log=print) -> dict:
     n = 300 if quick else 3000
     seconds = 0.3 if quick else 1.5
@@ -138,6 +158,7 @@ def run_env(quick: bool = False, log=print) -> dict:
             lambda env_id=env_id: gym.make(env_id, render_mode="rgb_array"), n // 3, True
         )
         row = {
+            "frames_per_second": _frames_per_second(env_id, seconds),
             "steps_per_second": wrapped["steps_per_second"],
             "steps_per_second_unwrapped": raw["steps_per_second"],
             "physics_fraction": wrapped["physics_fraction"],
@@ -151,7 +172,8 @@ def run_env(quick: bool = False, log=print) -> dict:
         log(f"{env_id}: {row['steps_per_second']:.0f} steps/s "
             f"(unwrapped {row['steps_per_second_unwrapped']:.0f}; "
             f"physics {100 * row['physics_fraction']:.0f}% of the time), "
-            f"{row['rendered_steps_per_second']:.0f} rendered steps/s; "
+            f"{row['rendered_steps_per_second']:.0f} rendered steps/s, "
+            f"{row['frames_per_second']:.0f} frames/s (render alone, 256x256); "
             f"{row['elements']} elements, {row['substeps']} sub-steps per step")
         for num, by_threads in vec["native"].items():
             log(f"  native x{num}: " + ", ".join(f"{sps:,.0f} steps/s on {t} thread(s)"

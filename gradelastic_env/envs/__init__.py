@@ -1,12 +1,14 @@
 """The GradElastic environments (Gymnasium), one level above the simulator.
 
-``base`` (what the tabletop tasks share), ``push`` and ``shape`` (the tasks),
+``base`` (what the tabletop tasks share; ``tabletop3d`` its 3D scene), ``push``,
+``shape``, ``push3d`` and ``shape3d`` (the tasks),
 ``scene`` (scene settings: the YAML defaults in ``scenes/`` shipped as package data,
 keyword overrides, the mesh under an element budget), ``features`` (what the tasks
 read off the world, batch-first), ``vector`` (the native vector envs of
-``gymnasium.make_vec``), ``render`` (headless frames) and ``viewer`` (the pygame
-window). Importing this package only registers the ids:
-entry points are strings, so no kernel is compiled.
+``gymnasium.make_vec``), ``render`` and ``render3d`` (headless frames),
+``occupancy`` (3D shapes on a voxel grid) and ``viewer`` (the pygame window).
+Importing this package only registers the ids: entry points are strings, so no
+kernel is compiled.
 """
 
 from gymnasium.envs.registration import register, registry
@@ -19,6 +21,10 @@ _ENTRY_POINTS = {
                             "gradelastic_env.envs.vector:PushVectorEnv", 200),
     "GradElastic/Shape-v0": ("gradelastic_env.envs.shape:ShapeEnv",
                              "gradelastic_env.envs.vector:ShapeVectorEnv", 200),
+    "GradElastic/Push3D-v0": ("gradelastic_env.envs.push3d:Push3DEnv",
+                              "gradelastic_env.envs.vector:Push3DVectorEnv", 200),
+    "GradElastic/Shape3D-v0": ("gradelastic_env.envs.shape3d:Shape3DEnv",
+                               "gradelastic_env.envs.vector:Shape3DVectorEnv", 200),
 }
 ENV_IDS = tuple(_ENTRY_POINTS)
 

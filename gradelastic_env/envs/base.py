@@ -1,7 +1,10 @@
-"""What Push and Shape share: a top-down table scene with an elastic body, a
-kinematic rigid circle driven by a velocity command, walls around a square arena,
-the observation of the body's surface, action checks, divergence handling and
-rendering. The task (goal sampling, reward, termination) is the subclass's.
+"""What the tabletop tasks share: an elastic body in a square arena with walls, a
+kinematic rigid manipulator driven by a velocity command, the observation of the
+body's surface, action checks, divergence handling and rendering. The task (goal
+sampling, reward, termination) is the subclass's; :class:`TabletopEnv` is the 2D,
+top-down scene (Push-v0, Shape-v0), and :mod:`~gradelastic_env.envs.tabletop3d`
+overrides its hooks (the world, the manipulator, the surface points, the frame) for
+the 3D scene on a table under gravity.
 
 Data flow: scene keywords -> mesh (``choose_mesh``) -> ``World`` -> this env.
 Physics state and stepping live in :class:`gradelastic_env.sim.world.World`; this
@@ -78,8 +81,11 @@ class TabletopEnv(gym.Env):
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
     scene_name = ""
+    scene_keywords: tuple[str, ...] = COMMON_KEYWORDS
     task_keywords: tuple[str, ...] = ()
     plastic = False
+    dim = 2  # of the body
+    action_dim = 2  # the manipulator's velocity command
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -88,12 +94,13 @@ class TabletopEnv(gym.Env):
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
-        cfg = resolve_scene(self.scene_name, COMMON_KEYWORDS + self.task_keywords, kwargs,
+        cfg = resolve_scene(self.scene_name, self.scene_keywords + self.task_keywords, kwargs,
                             caller=f"{type(self).__name__}.__init__()")
         self.config = cfg
         manipulator = _renamed(Manipulator, MANIPULATOR_KEYWORDS, radius=cfg["manipulator_radius"],
-                               position=(0.0, 0.0), max_speed=cfg["manipulator_speed"],
-                               friction=cfg["manipulator_friction"])
+                               position=(0.0,) * self.dim, max_speed=cfg["manipulator_speed"],
+                               friction=cfg["manipulator_friction"],
+                               **self._manipulator_fields())
         plasticity = None
         if self.plastic:
             plasticity = _renamed(Plasticity, PLASTICITY_KEYWORDS, yield_strain=cfg["plastic_yield"],
@@ -111,7 +118,7 @@ class TabletopEnv(gym.Env):
             cfg["grade"],
             cfg["max_level"],
             cfg["element_budget"],
-            dim=2,
+            dim=self.dim,
             body_diameter=cfg["body_diameter"],
             density=cfg["density"],
             stiffness=cfg["stiffness"],
@@ -127,13 +134,43 @@ class TabletopEnv(gym.Env):
         self._half = half
         self._arena_limit = half - cfg["manipulator_radius"]  # the circle's centre stays within
         self._dt = cfg["control_dt"]
+        self.world = self._build_world(cfg, mesh, manipulator, plasticity)
+        # the sub-steps the stability bound asks for; a step of a fast body takes more
+        # (info["substeps"] is the last step's own count)
+        self.substeps, self.substep_dt = self.world.substeps_for(self._dt)
+        self._last_substeps = self.substeps
+        self._surface = self._surface_points()
+        # the box the manipulator's centre is driven within (drive clamps to it)
+        self._drive_low, self._drive_high = self._drive_box()
+        self.metadata = {**self.metadata, "render_fps": max(1, int(round(1.0 / self._dt)))}
+
+        d = self.dim
+        n_obs = d * len(self._surface) + 4 * d + self._goal_size()
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(n_obs,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
+        self._obs = np.zeros(n_obs, dtype=np.float32)
+        self._contact_force = np.zeros(d)
+        self._diverged = False
+        self._renderer = None
+        self._viewer = None
+
+    # --- the scene (the 3D tabletop overrides these) ----------------------------------
+
+    def _manipulator_fields(self) -> dict:
+        """Further :class:`Manipulator` fields of the scene (2D: a circle, the default)."""
+        return {}
+
+    def _build_world(self, cfg: dict, mesh, manipulator: Manipulator,
+                     plasticity: Plasticity | None) -> World:
+        """The top-down world: table friction under the body, four walls round the arena."""
+        half = self._half
         walls = [
             HalfPlane((1.0, 0.0), -half, WALL_FRICTION),
             HalfPlane((-1.0, 0.0), -half, WALL_FRICTION),
             HalfPlane((0.0, 1.0), -half, WALL_FRICTION),
             HalfPlane((0.0, -1.0), -half, WALL_FRICTION),
         ]
-        self.world = World(
+        return World(
             mesh,
             walls=walls,
             table_friction=cfg["table_friction"],
@@ -144,23 +181,22 @@ class TabletopEnv(gym.Env):
             manipulator=manipulator,
             max_substeps=cfg["max_substeps"],
         )
-        # the sub-steps the stability bound asks for; a step of a fast body takes more
-        # (info["substeps"] is the last step's own count)
-        self.substeps, self.substep_dt = self.world.substeps_for(self._dt)
-        self._last_substeps = self.substeps
-        # Surface vertices in loop order (outer loops counter-clockwise, holes clockwise).
-        self._loops = mesh.surface_loops()
-        self._surface = np.concatenate(self._loops)
-        self.metadata = {**self.metadata, "render_fps": max(1, int(round(1.0 / self._dt)))}
 
-        n_obs = 2 * len(self._surface) + 8 + self._goal_size()
-        self.observation_space = spaces.Box(-1.0, 1.0, shape=(n_obs,), dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self._obs = np.zeros(n_obs, dtype=np.float32)
-        self._contact_force = np.zeros(2)
-        self._diverged = False
-        self._renderer = None
-        self._viewer = None
+    def _surface_points(self) -> np.ndarray:
+        """The surface vertices the observation lists: every one, in loop order (outer
+        loops counter-clockwise, holes clockwise)."""
+        self._loops = self.mesh.surface_loops()
+        return np.concatenate(self._loops)
+
+    def _drive_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)``: where the manipulator's centre may be driven (the arena less
+        its radius)."""
+        limit = np.full(self.action_dim, self._arena_limit)
+        return -limit, limit
+
+    # Coordinates of the manipulator's gap to the surface (the circle's plane; a
+    # vertical cylinder's horizontal plane; all three for a sphere).
+    gap_axes = 2
 
     # --- for subclasses --------------------------------------------------------------
 
@@ -196,13 +232,14 @@ class TabletopEnv(gym.Env):
     def manipulator_gap(self) -> float:
         """Distance from the circle's rim to the nearest surface vertex (0 in contact)."""
         return float(nearest_gaps(self.world.positions[None], self._surface,
-                                  self.world.manipulator_position[None], self._radius)[0])
+                                  self.world.manipulator_position[None], self._radius,
+                                  self.gap_axes)[0])
 
     def _place(self, body_centre: np.ndarray, manipulator: np.ndarray) -> None:
         self.world.reset()
         self.world.set_positions(self._rest + body_centre)
         self.world.manipulator_position = manipulator
-        self.world.manipulator_velocity = np.zeros(2)
+        self.world.manipulator_velocity = np.zeros(self.dim)
 
     def _sample_manipulator_start(self, body_centre: np.ndarray) -> np.ndarray:
         """A point in the arena clear of the body by at least one radius."""
@@ -223,13 +260,14 @@ class TabletopEnv(gym.Env):
         return self._obs.copy()
 
     def _check_action(self, action) -> np.ndarray:
+        k = self.action_dim
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"action must be an array of shape (2,), got {action!r}") from None
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got shape {a.shape}")
-        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
+            raise ValueError(f"action must be an array of shape ({k},), got {action!r}") from None
+        if a.shape != (k,):
+            raise ValueError(f"action must have shape ({k},), got shape {a.shape}")
+        if not all(math.isfinite(value) for value in a):
             raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()}")
         return np.clip(a, -1.0, 1.0)
 
@@ -261,7 +299,8 @@ class TabletopEnv(gym.Env):
     def step(self, action):
         a = self._check_action(action)
         self.world.manipulator_velocity = drive(self.world.manipulator_position[None], a[None],
-                                                self._speed, self._dt, self._arena_limit)[0]
+                                                self._speed, self._dt, self._drive_low,
+                                                self._drive_high)[0]
         truncated = False
         try:
             result = self.world.step(self._dt)
@@ -314,6 +353,13 @@ class TabletopEnv(gym.Env):
             text=text,
             **self._render_goal(),
         )
+
+    def mouse_action(self, viewer) -> np.ndarray:
+        """The action that heads for the mouse in ``viewer`` (``gradelastic play``) at up
+        to full speed: the paper's Figure 7."""
+        target = self._renderer.to_world(viewer.mouse())
+        delta = target - self.world.manipulator_position
+        return np.clip(delta / (self._speed * self._dt), -1.0, 1.0)
 
     def close(self):
         if self._viewer is not None:

@@ -1,7 +1,7 @@
 """What the tabletop tasks read off the world, batch-first: one function serves a
 single env (a batch of one) and the native vector env (all copies at once), so the
-two give the same bits. Arrays carry a leading copy axis: positions ``(N, V, 2)``,
-manipulator ``(N, 2)``.
+two give the same bits. Arrays carry a leading copy axis: positions ``(N, V, d)``,
+manipulator ``(N, d)``, in 2D (``d = 2``) and 3D (``d = 3``).
 
 Elementwise NumPy gives the same bits whatever the batch size; the two reductions
 (the body's mean, the nearest surface vertex) are loops here for the same reason
@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["weighted_means", "nearest_gaps", "fill_observations", "drive"]
+__all__ = ["weighted_means", "nearest_gaps", "fill_observations", "drive", "farthest_points"]
 
 
 @njit(cache=True)
@@ -33,17 +33,19 @@ def weighted_means(weights, x):
 
 
 @njit(cache=True)
-def nearest_gaps(x, surface, centers, radius):
-    """Distance from the circle's rim to the nearest surface vertex per copy (0 in
-    contact): ``(N,)``."""
+def nearest_gaps(x, surface, centers, radius, axes):
+    """Distance from the manipulator's rim to the nearest of the ``surface`` vertices
+    per copy (0 in contact): ``(N,)``, measured over the first ``axes`` coordinates
+    (a circle's plane, or a vertical cylinder's horizontal plane: 2; a sphere: 3)."""
     n = x.shape[0]
     out = np.empty(n)
     for c in range(n):
         best = math.inf
         for i in surface:
-            dx = x[c, i, 0] - centers[c, 0]
-            dy = x[c, i, 1] - centers[c, 1]
-            r2 = dx * dx + dy * dy
+            r2 = 0.0
+            for a in range(axes):
+                delta = x[c, i, a] - centers[c, a]
+                r2 += delta * delta
             if r2 < best:
                 best = r2
         out[c] = max(math.sqrt(best) - radius, 0.0)
@@ -52,8 +54,8 @@ def nearest_gaps(x, surface, centers, radius):
 
 def fill_observations(out, x, v, centers, velocities, surface, mass_fraction, half, speed,
                       goal_observations) -> np.ndarray:
-    """The tabletop observation of every copy into ``out (N, 2 S + 8 + g)`` (float32):
-    surface vertices, circle centre and velocity, body centre and velocity, then the
+    """The tabletop observation of every copy into ``out (N, d S + 4 d + g)`` (float32):
+    surface vertices, manipulator centre and velocity, body centre and velocity, then the
     task's ``goal_observations (N, g)``; positions over ``half``, velocities over
     ``speed``, clipped to ``[-1, 1]`` (walls keep every point inside the arena up to
     contact round-off: the declared bounds hold exactly). Returns the body centres
@@ -72,37 +74,55 @@ def _clip1(value):
 @njit(cache=True)
 def _observe(out, x, v, centers, velocities, surface, mass_fraction, s, speed,
              goal_observations, centres):
-    k = 2 * surface.shape[0]
+    d = x.shape[2]
+    k = d * surface.shape[0]
+    mean_v = np.empty(d)
     for c in range(x.shape[0]):
         for j in range(surface.shape[0]):
             i = surface[j]
-            out[c, 2 * j] = _clip1(x[c, i, 0] * s)
-            out[c, 2 * j + 1] = _clip1(x[c, i, 1] * s)
-        cx = cy = vx = vy = 0.0  # summed in weighted_means' order: the same bits
+            for a in range(d):
+                out[c, d * j + a] = _clip1(x[c, i, a] * s)
+        for a in range(d):  # summed in weighted_means' order: the same bits
+            centres[c, a] = 0.0
+            mean_v[a] = 0.0
         for i in range(x.shape[1]):
             w = mass_fraction[i]
-            cx += w * x[c, i, 0]
-            cy += w * x[c, i, 1]
-            vx += w * v[c, i, 0]
-            vy += w * v[c, i, 1]
-        centres[c, 0] = cx
-        centres[c, 1] = cy
-        out[c, k] = _clip1(centers[c, 0] * s)
-        out[c, k + 1] = _clip1(centers[c, 1] * s)
-        out[c, k + 2] = _clip1(velocities[c, 0] / speed)
-        out[c, k + 3] = _clip1(velocities[c, 1] / speed)
-        out[c, k + 4] = _clip1(cx * s)
-        out[c, k + 5] = _clip1(cy * s)
-        out[c, k + 6] = _clip1(vx / speed)
-        out[c, k + 7] = _clip1(vy / speed)
+            for a in range(d):
+                centres[c, a] += w * x[c, i, a]
+                mean_v[a] += w * v[c, i, a]
+        for a in range(d):
+            out[c, k + a] = _clip1(centers[c, a] * s)
+            out[c, k + d + a] = _clip1(velocities[c, a] / speed)
+            out[c, k + 2 * d + a] = _clip1(centres[c, a] * s)
+            out[c, k + 3 * d + a] = _clip1(mean_v[a] / speed)
         for j in range(goal_observations.shape[1]):
-            out[c, k + 8 + j] = _clip1(goal_observations[c, j])
+            out[c, k + 4 * d + j] = _clip1(goal_observations[c, j])
 
 
-def drive(centers, actions, speed: float, control_dt: float, limit: float) -> np.ndarray:
-    """The circle's velocity for each copy's action (``(N, 2)``, already in
-    ``[-1, 1]``): toward ``center + action · speed · control_dt``, clamped to
-    ``[-limit, limit]`` so the circle stays inside the arena and reaches the clamped
-    point exactly."""
-    target = np.clip(centers + actions * speed * control_dt, -limit, limit)
+def drive(centers, actions, speed: float, control_dt: float, low, high) -> np.ndarray:
+    """The manipulator's velocity ``(N, d)`` for each copy's action ``(N, k)`` (already
+    in ``[-1, 1]``, ``k <= d``: the first ``k`` coordinates are driven, the others keep
+    still, e.g. a cylinder's height): toward ``center + action · speed · control_dt``,
+    clamped to the box ``[low, high]`` (``(k,)`` each) so the manipulator stays inside
+    the arena and reaches the clamped point exactly."""
+    k = actions.shape[1]
+    target = centers.copy()
+    target[:, :k] = np.clip(centers[:, :k] + actions * speed * control_dt, low, high)
     return (target - centers) / control_dt
+
+
+def farthest_points(points: np.ndarray, n: int) -> np.ndarray:
+    """Indices of ``n`` of ``points (P, d)`` spread over them by farthest-point sampling:
+    the first is the point farthest from their mean, each next the point farthest from
+    those chosen (ties to the lowest index, so the choice is the same on every run).
+    ``n >= P`` gives ``arange(P)``."""
+    points = np.asarray(points, dtype=np.float64)
+    if n >= len(points):
+        return np.arange(len(points), dtype=np.int64)
+    chosen = np.empty(n, dtype=np.int64)
+    chosen[0] = int(np.argmax(np.sum((points - points.mean(axis=0)) ** 2, axis=1)))
+    gap = np.sum((points - points[chosen[0]]) ** 2, axis=1)
+    for j in range(1, n):
+        chosen[j] = int(np.argmax(gap))
+        gap = np.minimum(gap, np.sum((points - points[chosen[j]]) ** 2, axis=1))
+    return chosen

@@ -10,9 +10,11 @@ __all__ = ["PushEnv", "goal_distances"]
 
 
 def goal_distances(centres: np.ndarray, goals: np.ndarray) -> np.ndarray:
-    """``|centre - goal|`` per copy (``(N, 2)`` each), elementwise."""
-    d = centres - goals
-    return np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    """``|centre - goal|`` per copy in the table's plane (``(N, d)`` centres, ``(N, 2)``
+    goals: a 3D body's height does not count), elementwise."""
+    dx = centres[:, 0] - goals[:, 0]
+    dy = centres[:, 1] - goals[:, 1]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 class PushEnv(TabletopEnv):

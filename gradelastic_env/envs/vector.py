@@ -38,9 +38,12 @@ from ..sim.stepping import cap_speeds
 from .base import TabletopEnv
 from .features import drive, fill_observations, nearest_gaps, weighted_means
 from .push import PushEnv, goal_distances
+from .push3d import Push3DEnv
 from .shape import ShapeEnv
+from .shape3d import Shape3DEnv
 
-__all__ = ["TabletopVectorEnv", "PushVectorEnv", "ShapeVectorEnv"]
+__all__ = ["TabletopVectorEnv", "PushVectorEnv", "ShapeVectorEnv", "Push3DVectorEnv",
+           "Shape3DVectorEnv"]
 
 
 class TabletopVectorEnv(VectorEnv):
@@ -74,7 +77,8 @@ class TabletopVectorEnv(VectorEnv):
         e = self.envs[0]
         self._surface, self._mass_fraction = e._surface, e._mass_fraction
         self._half, self._speed, self._dt, self._radius = e._half, e._speed, e._dt, e._radius
-        self._limit = e._arena_limit
+        self._drive_low, self._drive_high, self._gap_axes = e._drive_low, e._drive_high, e.gap_axes
+        self._action_dim = e.action_dim
         self._max_speed = float(template.world.manipulator.max_speed)
         n = self.num_envs
         self._obs = np.zeros((n, *self.single_observation_space.shape), dtype=np.float32)
@@ -155,7 +159,8 @@ class TabletopVectorEnv(VectorEnv):
         resetting = self._ended.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(n, bool)
         stepping = ~resetting
         batch = self.batch
-        mvel = drive(batch.manipulator_positions, actions, self._speed, self._dt, self._limit)
+        mvel = drive(batch.manipulator_positions, actions, self._speed, self._dt,
+                     self._drive_low, self._drive_high)
         cap_speeds(mvel, self._max_speed)
         batch.manipulator_velocities[stepping] = mvel[stepping]
         result = batch.step(self._dt, active=stepping)
@@ -221,13 +226,13 @@ class TabletopVectorEnv(VectorEnv):
             value[c] = 0
 
     def _check_actions(self, actions) -> np.ndarray:
-        n = self.num_envs
+        n, k = self.num_envs, self._action_dim
         try:
             a = np.asarray(actions, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"actions must be an array of shape ({n}, 2), got {actions!r}") from None
-        if a.shape != (n, 2):
-            raise ValueError(f"actions must have shape ({n}, 2), got shape {a.shape}")
+            raise ValueError(f"actions must be an array of shape ({n}, {k}), got {actions!r}") from None
+        if a.shape != (n, k):
+            raise ValueError(f"actions must have shape ({n}, {k}), got shape {a.shape}")
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()
             raise ValueError(f"actions must be finite (no NaN or inf); copies {bad} are not")
@@ -299,7 +304,7 @@ class PushVectorEnv(TabletopVectorEnv):
 
     def __init__(self, num_envs: int = 1, **kwargs: Any):
         super().__init__(num_envs, **kwargs)
-        self._goals = np.zeros((self.num_envs, 2))
+        self._goals = np.zeros((self.num_envs, self.envs[0]._goal_size()))
         self._distances = np.zeros(self.num_envs)
         self._tolerance = self.envs[0].config["goal_tolerance"]
 
@@ -314,7 +319,7 @@ class PushVectorEnv(TabletopVectorEnv):
         batch = self.batch
         distance = goal_distances(centres, self._goals)
         gaps = nearest_gaps(batch.positions, self._surface, batch.manipulator_positions,
-                            self._radius)
+                            self._radius, self._gap_axes)
         reward, success, terms = PushEnv.task_terms(distance, self._distances, gaps, self._half,
                                                     self._tolerance)
         self._distances[stepped] = distance[stepped]
@@ -340,3 +345,18 @@ class ShapeVectorEnv(TabletopVectorEnv):
         # the target outline placed on each body's centre, as ShapeEnv._goal_observation
         centres = weighted_means(self._mass_fraction, self.batch.positions)
         return ((self._targets + centres[:, None, :]) / self._half).reshape(self.num_envs, -1)
+
+
+class Push3DVectorEnv(PushVectorEnv):
+    """``GradElastic/Push3D-v0``, ``num_envs`` copies stepped together (see
+    :class:`~gradelastic_env.envs.push3d.Push3DEnv` and the module for autoreset)."""
+
+    env_class = Push3DEnv
+
+
+class Shape3DVectorEnv(TabletopVectorEnv):
+    """``GradElastic/Shape3D-v0``, ``num_envs`` copies stepped together (see
+    :class:`~gradelastic_env.envs.shape3d.Shape3DEnv`; its voxel IoU is computed per
+    copy)."""
+
+    env_class = Shape3DEnv

@@ -27,9 +27,10 @@ class Viewer:
         self.fps = fps
         self.closed = False
         self.mouse_down = False
+        self.wheel = 0  # notches the mouse wheel turned up (down: negative) in all
 
     def poll(self) -> None:
-        """Handle window events: closing, mouse buttons."""
+        """Handle window events: closing, mouse buttons, the mouse wheel."""
         pg = self._pygame
         for event in pg.event.get():
             if event.type == pg.QUIT or (event.type == pg.KEYDOWN and event.key == pg.K_ESCAPE):
@@ -38,6 +39,8 @@ class Viewer:
                 self.mouse_down = True
             elif event.type == pg.MOUSEBUTTONUP:
                 self.mouse_down = False
+            elif event.type == pg.MOUSEWHEEL:
+                self.wheel += int(event.y)
 
     def mouse(self) -> np.ndarray:
         """Mouse position in window pixels ``(x, y)``, y down."""

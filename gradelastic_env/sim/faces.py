@@ -28,7 +28,7 @@ import numpy as np
 from .contact import surface_triangles
 from .mesh import Mesh
 
-__all__ = ["ElementFaces", "element_faces"]
+__all__ = ["ElementFaces", "element_faces", "surface_triangles"]  # (the last from contact)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,206 @@
+"""The 3D tabletop tasks (Push3D-v0, Shape3D-v0): the body settled on the table, the
+observed surface points, the cylinder's and the sphere's drive, task logic, keywords,
+frames and depth images. (Checkers, determinism, pickling and the native batch run
+for every id in test_envs.py and test_vector.py.)"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gradelastic_env  # noqa: F401
+from gradelastic_env.envs.features import farthest_points
+from gradelastic_env.envs.shape3d import ScriptedPress, target_cut
+
+PUSH3D, SHAPE3D = "GradElastic/Push3D-v0", "GradElastic/Shape3D-v0"
+
+
+@pytest.mark.parametrize("env_id", [PUSH3D, SHAPE3D])
+def test_every_episode_starts_at_rest_on_the_table(env_id):
+    env = gym.make(env_id)
+    base = env.unwrapped
+    shapes = []
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        x = base.world.positions
+        assert np.all(base.world.velocities == 0.0)
+        # resting on the table: its lowest vertices at the floor, none below it
+        assert abs(x[:, 2].min()) < 1e-9
+        shapes.append(x - np.array([*base.body_centre()[:2], 0.0]))
+    # the same settled shape every episode, moved in the table's plane only
+    np.testing.assert_allclose(shapes[0], shapes[1], atol=1e-12)
+    # and it stays at rest when nothing touches it (the settling was done)
+    env.reset(seed=2)
+    still = np.zeros(env.action_space.shape, dtype=np.float32)
+    start = base.world.positions.copy()
+    for _ in range(20):
+        env.step(still)
+    assert np.abs(base.world.positions - start).max() < 0.01 * base.config["body_diameter"]
+
+
+def test_surface_points_are_spread_and_stable():
+    env = gym.make(PUSH3D, surface_points=24)
+    base = env.unwrapped
+    assert len(base._surface) == 24 and len(set(base._surface.tolist())) == 24
+    assert set(base._surface.tolist()) <= set(base.mesh.surface_vertices.tolist())
+    assert env.observation_space.shape == (3 * 24 + 14,)
+    # the same vertices for a new env (farthest-point sampling is deterministic)
+    assert np.array_equal(gym.make(PUSH3D, surface_points=24).unwrapped._surface, base._surface)
+    every = gym.make(PUSH3D, surface_points=None).unwrapped
+    assert np.array_equal(np.sort(every._surface), every.mesh.surface_vertices)
+    # spread: the sampled points cover the surface far better than the first 24 ids
+    rest = np.asarray(base.mesh.rest_positions)
+    surf = rest[base.mesh.surface_vertices]
+
+    def coverage(ids):
+        return np.max(np.min(np.linalg.norm(surf[:, None] - rest[ids][None], axis=2), axis=1))
+
+    assert coverage(base._surface) < 0.5 * coverage(base.mesh.surface_vertices[:24])
+
+
+def test_farthest_points_against_a_plain_loop():
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(50, 3))
+    got = farthest_points(points, 10)
+    chosen = [int(np.argmax(np.linalg.norm(points - points.mean(0), axis=1)))]
+    while len(chosen) < 10:
+        gaps = np.min(np.linalg.norm(points[:, None] - points[chosen][None], axis=2), axis=1)
+        chosen.append(int(np.argmax(gaps)))
+    assert got.tolist() == chosen
+    assert farthest_points(points, 80).tolist() == list(range(50))
+
+
+def test_the_cylinder_pushes_the_body_across_the_table():
+    env = gym.make(PUSH3D)
+    base = env.unwrapped
+    env.reset(seed=0)
+    body = base.body_centre()
+    # the cylinder behind the body (-x), then driven straight at it
+    base._place(body[:2], np.array([body[0] - 0.4, body[1], 0.0]))
+    for _ in range(30):
+        obs, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        assert not info["diverged"]
+        assert base.world.manipulator_position[2] == 0.0  # it stays on the table
+    moved = base.body_centre() - body
+    assert moved[0] > 0.2 and abs(moved[1]) < 0.5 * moved[0]
+    assert base.world.positions[:, 2].min() > -1e-6  # nothing through the table
+
+
+def test_push3d_success_when_the_body_is_on_the_goal():
+    env = gym.make(PUSH3D)
+    base = env.unwrapped
+    env.reset(seed=0)
+    base._place(base.goal.copy(), np.array([-0.8, -0.8, 0.0]) if base.goal[0] > 0
+                else np.array([0.8, 0.8, 0.0]))
+    base._distance = base._goal_distance()
+    _, reward, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
+    assert terminated and info["is_success"] and info["reward_success"] == 10.0
+    assert info["distance"] < base.config["goal_tolerance"]
+
+
+def test_the_sphere_stays_above_the_table_and_inside_the_arena():
+    env = gym.make(SHAPE3D)
+    base = env.unwrapped
+    env.reset(seed=0)
+    low, high = base._drive_low, base._drive_high
+    assert low[2] == base._radius
+    for action in ([0.0, 0.0, -1.0], [1.0, 1.0, 1.0], [-1.0, -1.0, 1.0]):
+        for _ in range(80):
+            env.step(np.array(action, dtype=np.float32))
+            p = base.world.manipulator_position
+            assert np.all(p >= low - 1e-12) and np.all(p <= high + 1e-12)
+    assert base.world.manipulator_position[2] == pytest.approx(high[2])
+
+
+def test_shape3d_iou_is_one_on_the_uncut_body_and_drops_with_the_cut():
+    env = gym.make(SHAPE3D, targets=["flat_1.0", "flat_0.6"])
+    base = env.unwrapped
+    ious = {}
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        ious[base.target_kind] = info["iou"]
+    # the uncut target is the settled body itself (scaled by 1): the same voxels
+    assert ious["flat_1.0"] == 1.0
+    assert ious["flat_0.6"] < 0.7
+    # every target keeps the body's volume (to a voxel layer of the grid)
+    env.reset(seed=0)
+    counts = base._target_grid.sum(), base.body_grid().sum()
+    assert abs(counts[0] - counts[1]) < 0.05 * counts[1]
+
+
+@pytest.mark.parametrize("kind", ["flat_0.7", "dent_0.4", "squeeze_0.6"])
+def test_target_cuts(kind):
+    h, r, rd = 0.4, 0.2, 0.1
+    top, side = np.array([0.0, 0.0, 0.39]), np.array([0.19, 0.0, 0.2])
+    keeps = target_cut(kind, np.stack([top, side]), h, r, rd, 0.0)
+    # flat and dent remove the top centre, not the side; a squeeze across x the side
+    assert keeps.tolist() == ([True, False] if kind.startswith("squeeze") else [False, True])
+
+
+def test_scripted_press_raises_the_iou():
+    """The reference policy presses the body toward a target (its success rate over many
+    episodes is measured by the bench, not here)."""
+    env = gym.make(SHAPE3D, targets=["flat_0.7"])
+    obs, info = env.reset(seed=0)
+    start = info["iou"]
+    policy = ScriptedPress(env)
+    best = start
+    for _ in range(150):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        best = max(best, info["iou"])
+        if terminated or truncated:
+            break
+    assert best > start + 0.05
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"gravity": -1.0}, "gravity"),
+    ({"drag": -0.5}, "drag"),
+    ({"floor_friction": -1.0}, "floor_friction"),
+    ({"surface_points": 0}, "surface_points"),
+    ({"camera": "sideways"}, "camera"),
+    ({"camera": {"eye": [0, 0]}}, "camera"),
+])
+def test_bad_3d_keywords_name_them(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(PUSH3D, render_mode="rgb_array", **kwargs)
+
+
+def test_shape3d_bad_target_names_the_keyword():
+    with pytest.raises(ValueError, match="targets"):
+        gym.make(SHAPE3D, targets=["cube_0.5"])
+
+
+@pytest.mark.parametrize("env_id", [PUSH3D, SHAPE3D])
+def test_depth_array_sees_the_table_and_the_body(env_id):
+    env = gym.make(env_id, render_mode="depth_array", render_width=96, render_height=80)
+    env.reset(seed=0)
+    depth = env.render()
+    assert depth.shape == (80, 96) and depth.dtype == np.float32
+    finite = np.isfinite(depth)
+    assert finite.mean() > 0.3  # the table fills much of the default view
+    rgb = gym.make(env_id, render_mode="rgb_array", render_width=96, render_height=80)
+    rgb.reset(seed=0)
+    assert rgb.render().shape == (80, 96, 3)
+
+
+def test_mouse_action_heads_for_the_table_point_under_the_mouse():
+    env = gym.make(PUSH3D, render_mode="rgb_array")
+    base = env.unwrapped
+    env.reset(seed=0)
+    renderer = base._renderer3d()
+    goal = np.array([0.3, -0.2])
+    pixels, _ = renderer.to_pixels(np.array([[goal[0], goal[1], 0.0]]))
+    column, row = pixels[0]
+
+    class Mouse:
+        wheel = 0
+
+        def mouse(self):
+            return np.array([column, row])
+
+    action = base.mouse_action(Mouse())
+    heading = goal - base.world.manipulator_position[:2]
+    np.testing.assert_allclose(action, np.clip(heading / (base._speed * base._dt), -1, 1),
+                               atol=1e-9)
