@@ -19,7 +19,11 @@ world; only ``material`` changes with the sub-step length)::
     surroundings = (gravity, has_gravity, table_drag, table_friction,
                     plane_normal, plane_offset, plane_friction)
     manipulator  = (has_manip, center, mvel, radius, friction, sides, n_surface, near,
-                    force_step, force_sum)
+                    force_step, force_sum, shape)
+                                                     sides: every element side (2D) or
+                                                     face (3D), the n_surface of the
+                                                     surface first; shape: 0 ball
+                                                     (circle, sphere), 1 vertical cylinder
     self_contact = (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices,
                     order, keys, reference, candidates, status, thickness, margin, exclude)
     work         = (entry_force, elem_energy, rot_scratch, cap_hits)
@@ -45,7 +49,7 @@ from . import contact as _contact_module
 from . import elastic as _elastic_module
 from . import self_contact as _self_contact_module
 from . import tangled as _tangled_module
-from .contact import circle_contact_sides, sphere_contact
+from .contact import circle_contact_sides, cylinder_contact_faces, sphere_contact_faces
 from .elastic import (
     element_energy_range,
     element_range_2d,
@@ -128,15 +132,21 @@ def _end_energy(lo, hi, tangled, state, body, material, work):
 @njit(cache=True)
 def _manipulator_contact(dt, state, body, manipulator):
     """Resolve the manipulator's contact where it is (serial: the Gauss–Seidel sweep
-    over the surface is sequential); accumulate its force. 2D: ``sides`` holds every
-    element side, the ``n_surface`` surface edges first."""
+    over the surface is sequential); accumulate its force. ``sides`` holds every
+    element side (2D) or face (3D), the ``n_surface`` of the surface first; in 3D
+    ``shape`` picks the sphere (0) or the vertical cylinder (1)."""
     x, v, _, _ = state
-    _, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum = manipulator
+    (_, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum,
+     shape) = manipulator
     if x.shape[1] == 2:
         c = circle_contact_sides(x, v, body[8], sides, n_surface, near, center, mvel, radius,
                                  friction, dt, force_step)
+    elif shape == 1:  # settings.MANIPULATOR_SHAPES.index("cylinder")
+        c = cylinder_contact_faces(x, v, body[8], sides, n_surface, near, center, mvel, radius,
+                                   friction, dt, force_step)
     else:
-        c = sphere_contact(x, v, body[8], sides, center, mvel, radius, friction, dt, force_step)
+        c = sphere_contact_faces(x, v, body[8], sides, n_surface, near, center, mvel, radius,
+                                 friction, dt, force_step)
     for a in range(x.shape[1]):
         force_sum[a] += force_step[a]
     return c
@@ -277,8 +287,8 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, active, state, body, m
     :func:`advance_batch`)."""
     x, v, rot, q = state
     damping, volume_stiffness, plastic, yield_strain, creep_rate, cap, max_iter, tol = material
-    has_manip, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum = (
-        manipulator)
+    (has_manip, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum,
+     shape) = manipulator
     (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order, keys,
      reference, candidates, status, thickness, margin, exclude) = self_contact
     entry_force, elem_energy, rot_scratch, cap_hits = work
@@ -292,7 +302,7 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, active, state, body, m
              max_iter, tol),
             surroundings,
             (has_manip, center[c], mvel[c], radius, friction, sides, n_surface, near[c],
-             force_step[c], force_sum[c]),
+             force_step[c], force_sum[c], shape),
             (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order[c],
              keys[c], reference[c], candidates[c], status[c], thickness, margin, exclude),
             (entry_force[c], elem_energy[c], rot_scratch[c], cap_hits[c]),

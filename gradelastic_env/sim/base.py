@@ -63,6 +63,9 @@ class WorldBase:
         self._mvel = np.zeros(d)
         if manipulator is not None:
             self._center = checks.vector("manipulator.position", manipulator.position, d)
+            if manipulator.shape == "cylinder" and d != 3:
+                raise ValueError(f"Manipulator.shape='cylinder' is a vertical cylinder of a 3D "
+                                 f"world; this mesh is {d}D (use shape='ball', a circle)")
         self._gravity_arr = np.zeros(d) if self.gravity is None else self.gravity.copy()
         self._gravity_norm = 0.0 if self.gravity is None else float(np.linalg.norm(self.gravity))
 

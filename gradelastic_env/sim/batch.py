@@ -132,7 +132,7 @@ class WorldBatch:
         self._manipulator = (m is not None, s["center"], s["mvel"],
                              0.0 if m is None else float(m.radius),
                              0.0 if m is None else float(m.friction), w._surface, w._n_surface,
-                             s["near"], s["force_step"], s["force_sum"])
+                             s["near"], s["force_step"], s["force_sum"], w._shape)
         self._self_contact = (w.self_contact, w._sc_gate, w._sc_pair_offsets,
                               w._sc_pair_entries, w._rest, w._sc_edges, w._sc_verts,
                               s["sc_order"], s["sc_keys"], s["sc_ref"], s["sc_cand"],

@@ -93,9 +93,14 @@ __all__ = [
     "DEPTH_TOLERANCE",
     "circle_contact",
     "circle_contact_sides",
+    "closest_to_axis",
+    "cylinder_contact",
+    "cylinder_contact_faces",
     "element_sides",
+    "inside_surface",
     "manipulator_substep_bound",
     "sphere_contact",
+    "sphere_contact_faces",
     "surface_triangles",
 ]
 
@@ -568,15 +573,124 @@ def _tri_geometry(x, surface_tris, f, qx, qy, qz, r, rs):
 
 
 @njit(cache=True)
-def sphere_contact(
-    x, v, inv_mass, surface_tris, center, velocity, radius, friction, dt, force_out
-):
-    """Resolve the contact of a kinematic sphere with the surface triangles (3D).
+def closest_to_axis(qx, qy, ax, ay, bx, by, cx, cy):
+    """Barycentric coordinates ``(u, s, w)`` of the point of triangle ``abc`` closest to
+    the vertical line through ``(qx, qy)``: the point of the triangle's projection on
+    the horizontal plane closest to ``q`` (a projection keeps barycentric coordinates,
+    so only ``x`` and ``y`` are needed).
 
-    The 3D counterpart of :func:`circle_contact`, over ``surface_tris (T, 3)``
-    (from :func:`surface_triangles`). ``force_out (3,)`` receives the force on the
-    sphere. Returns the number of triangles in contact (largest per sweep).
-    """
+    Inside the projection (the line pierces the triangle) it is the piercing point.
+    Otherwise it is the best of the three edges' closest points (the first on a tie),
+    which stays well defined when the projection is a segment (a vertical triangle, as
+    every side face of a voxel body is at rest: then the point is on the edge whose
+    projection spans the segment, and the line of points at the same horizontal
+    distance is represented by that end of it)."""
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)  # twice the signed projected area
+    if area != 0.0:
+        # twice the signed areas of q-b-c, q-c-a, q-a-b: the weights of a, b, c
+        wa = (bx - qx) * (cy - qy) - (by - qy) * (cx - qx)
+        wb = (cx - qx) * (ay - qy) - (cy - qy) * (ax - qx)
+        wc = (ax - qx) * (by - qy) - (ay - qy) * (bx - qx)
+        if area > 0.0:
+            inside = wa >= 0.0 and wb >= 0.0 and wc >= 0.0
+        else:
+            inside = wa <= 0.0 and wb <= 0.0 and wc <= 0.0
+        if inside:
+            total = wa + wb + wc
+            return wa / total, wb / total, wc / total
+    # the edges a-b, b-c, c-a: clamp q's projection onto each, keep the nearest
+    best = math.inf
+    u = 1.0
+    s = 0.0
+    w = 0.0
+    for k in range(3):
+        if k == 0:
+            px, py, rx, ry = ax, ay, bx, by
+        elif k == 1:
+            px, py, rx, ry = bx, by, cx, cy
+        else:
+            px, py, rx, ry = cx, cy, ax, ay
+        ex = rx - px
+        ey = ry - py
+        l2 = ex * ex + ey * ey
+        t = 0.0
+        if l2 > 0.0:
+            t = min(max(((qx - px) * ex + (qy - py) * ey) / l2, 0.0), 1.0)
+        dx = px + t * ex - qx
+        dy = py + t * ey - qy
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best = d2
+            if k == 0:
+                u, s, w = 1.0 - t, t, 0.0
+            elif k == 1:
+                u, s, w = 0.0, 1.0 - t, t
+            else:
+                u, s, w = t, 0.0, 1.0 - t
+    return u, s, w
+
+
+@njit(cache=True)
+def _axis_geometry(x, tris, f, qx, qy, r, rs):
+    """Contact geometry of triangle ``f`` with the vertical cylinder of radius ``r``
+    round the line through ``(qx, qy)``: all in the horizontal plane.
+
+    Returns ``(hit, u, s, w, nx, ny, nz, depth)`` as :func:`_tri_geometry`, with the
+    closest point ``p`` to the axis (:func:`closest_to_axis`), the horizontal unit
+    normal ``n`` from the axis towards ``p`` (``nz = 0``) and ``depth = r -`` the
+    horizontal distance. Outward side: the axis must be on the side the triangle's
+    outward normal's horizontal part points to; a horizontal triangle (no horizontal
+    normal) is never in contact itself, its vertices are held by the side faces that
+    share them."""
+    a = tris[f, 0]
+    b = tris[f, 1]
+    c = tris[f, 2]
+    ax = x[a, 0]
+    ay = x[a, 1]
+    bx = x[b, 0]
+    by = x[b, 1]
+    cx = x[c, 0]
+    cy = x[c, 1]
+    # Cheap bound: the triangle's horizontal box must reach into the cylinder's.
+    if min(ax, bx, cx) > qx + rs or max(ax, bx, cx) < qx - rs:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if min(ay, by, cy) > qy + rs or max(ay, by, cy) < qy - rs:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    u, s, w = closest_to_axis(qx, qy, ax, ay, bx, by, cx, cy)
+    dx = u * ax + s * bx + w * cx - qx  # axis -> closest point, horizontal
+    dy = u * ay + s * by + w * cy - qy
+    dist2 = dx * dx + dy * dy
+    if not dist2 < rs * rs:  # also skips NaN
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    dist = math.sqrt(dist2)
+    # Horizontal part of the outward normal (b - a) x (c - a), unnormalised.
+    e1z = x[b, 2] - x[a, 2]
+    e2z = x[c, 2] - x[a, 2]
+    mx = (by - ay) * e2z - e1z * (cy - ay)
+    my = e1z * (cx - ax) - (bx - ax) * e2z
+    if dist > _DEGENERATE * r:
+        if not (dx * mx + dy * my) < 0.0:
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return True, u, s, w, dx / dist, dy / dist, 0.0, r - dist
+    lm = math.sqrt(mx * mx + my * my)
+    if not lm > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    # Axis on the triangle: push along the inward horizontal normal.
+    return True, u, s, w, -mx / lm, -my / lm, 0.0, r - dist
+
+
+@njit(cache=True)
+def _geometry(x, tris, f, cylinder, qx, qy, qz, r, rs):
+    if cylinder:
+        return _axis_geometry(x, tris, f, qx, qy, r, rs)
+    return _tri_geometry(x, tris, f, qx, qy, qz, r, rs)
+
+
+@njit(cache=True)
+def _triangle_sweep(x, v, inv_mass, tris, cylinder, center, velocity, radius, friction, dt,
+                    force_out):
+    """The Gauss–Seidel sweeps of the module docstring over the triangles ``tris`` for
+    a sphere (``cylinder`` false) or a vertical cylinder round ``center[:2]``."""
     _check_args(radius, friction, dt)
     qx = center[0]
     qy = center[1]
@@ -589,16 +703,15 @@ def sphere_contact(
     iy = 0.0
     iz = 0.0
     contacts = 0
-    n_tris = surface_tris.shape[0]
+    n_tris = tris.shape[0]
     for sweep in range(CONTACT_PASSES):
         first = -1
         if sweep == 0:
             deepest = tol
             near = False
             for f in range(n_tris):
-                hit, u, s, w, nx, ny, nz, depth = _tri_geometry(
-                    x, surface_tris, f, qx, qy, qz, r, rs
-                )
+                hit, u, s, w, nx, ny, nz, depth = _geometry(x, tris, f, cylinder, qx, qy, qz,
+                                                            r, rs)
                 if hit:
                     near = True
                     if depth > deepest:
@@ -615,11 +728,11 @@ def sphere_contact(
                 f = first
             elif k == first:
                 continue  # already done this sweep; the next sweep re-checks it
-            hit, u, s, w, nx, ny, nz, depth = _tri_geometry(x, surface_tris, f, qx, qy, qz, r, rs)
+            hit, u, s, w, nx, ny, nz, depth = _geometry(x, tris, f, cylinder, qx, qy, qz, r, rs)
             if not hit:
                 continue
             ok, jx, jy, jz = _resolve(
-                x, v, inv_mass, 3, surface_tris[f, 0], surface_tris[f, 1], surface_tris[f, 2],
+                x, v, inv_mass, 3, tris[f, 0], tris[f, 1], tris[f, 2],
                 u, s, w, nx, ny, nz, depth, tol, vtol, velocity, friction,
             )
             if ok:
@@ -634,3 +747,238 @@ def sphere_contact(
     force_out[1] = -iy / dt
     force_out[2] = -iz / dt
     return contacts
+
+
+@njit(cache=True)
+def sphere_contact(
+    x, v, inv_mass, surface_tris, center, velocity, radius, friction, dt, force_out
+):
+    """Resolve the contact of a kinematic sphere with the surface triangles (3D).
+
+    The 3D counterpart of :func:`circle_contact`, over ``surface_tris (T, 3)``
+    (from :func:`surface_triangles`). ``force_out (3,)`` receives the force on the
+    sphere. Returns the number of triangles in contact (largest per sweep).
+    """
+    return _triangle_sweep(x, v, inv_mass, surface_tris, False, center, velocity, radius,
+                           friction, dt, force_out)
+
+
+@njit(cache=True)
+def cylinder_contact(
+    x, v, inv_mass, surface_tris, center, velocity, radius, friction, dt, force_out
+):
+    """Resolve the contact of a kinematic vertical cylinder with the surface triangles
+    (3D): the cylinder of ``radius`` round the vertical line (along ``z``) through
+    ``center[:2]``, unbounded in height (``center[2]`` is not used).
+
+    As :func:`sphere_contact` in the horizontal plane: each triangle's closest point
+    to the axis (:func:`closest_to_axis`), the normal horizontal, so a frictionless
+    cylinder never pushes along ``z``; friction acts on the full relative velocity
+    (``velocity`` may have a ``z`` part). Same arguments and result."""
+    return _triangle_sweep(x, v, inv_mass, surface_tris, True, center, velocity, radius,
+                           friction, dt, force_out)
+
+
+@njit(cache=True)
+def _tri_within(x, tris, f, qx, qy, qz, rs):
+    """Whether triangle ``f`` comes within ``rs`` of ``q`` (from either side)."""
+    a = tris[f, 0]
+    b = tris[f, 1]
+    c = tris[f, 2]
+    ax = x[a, 0]
+    ay = x[a, 1]
+    az = x[a, 2]
+    bx = x[b, 0]
+    by = x[b, 1]
+    bz = x[b, 2]
+    cx = x[c, 0]
+    cy = x[c, 1]
+    cz = x[c, 2]
+    if min(ax, bx, cx) > qx + rs or max(ax, bx, cx) < qx - rs:
+        return False
+    if min(ay, by, cy) > qy + rs or max(ay, by, cy) < qy - rs:
+        return False
+    if min(az, bz, cz) > qz + rs or max(az, bz, cz) < qz - rs:
+        return False
+    u, s, w = _closest_on_triangle(qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz)
+    dx = u * ax + s * bx + w * cx - qx
+    dy = u * ay + s * by + w * cy - qy
+    dz = u * az + s * bz + w * cz - qz
+    return dx * dx + dy * dy + dz * dz < rs * rs
+
+
+@njit(cache=True)
+def _side(ax, ay, bx, by, px, py):
+    """Which side of the projected edge ``a -> b`` the point ``p`` is on, ``+1`` (left)
+    or ``-1``, never 0: a point on the edge's line is taken as moved by
+    ``(ε, ε²)`` (simulation of simplicity), so that of two triangles sharing an edge
+    exactly one holds it, and a ray through an edge or a vertex crosses once."""
+    e = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+    if e > 0.0:
+        return 1
+    if e < 0.0:
+        return -1
+    if by != ay:  # the ε term: -(by - ay) ε
+        return 1 if ay > by else -1
+    return 1 if bx > ax else -1  # the ε² term: (bx - ax) ε²
+
+
+@njit(cache=True)
+def _crosses_above(x, tris, f, qx, qy, qz):
+    """Whether the vertical ray up from ``q`` crosses triangle ``f`` (see :func:`_side`
+    for points on an edge; a triangle seen edge-on, zero projected area, is never
+    crossed)."""
+    a = tris[f, 0]
+    b = tris[f, 1]
+    c = tris[f, 2]
+    ax = x[a, 0]
+    ay = x[a, 1]
+    bx = x[b, 0]
+    by = x[b, 1]
+    cx = x[c, 0]
+    cy = x[c, 1]
+    # the perturbed point (qx + ε, qy + ε²) is in [min, max) of each coordinate
+    if qx < min(ax, bx, cx) or qx >= max(ax, bx, cx):
+        return False
+    if qy < min(ay, by, cy) or qy >= max(ay, by, cy):
+        return False
+    az = x[a, 2]
+    bz = x[b, 2]
+    cz = x[c, 2]
+    if max(az, bz, cz) <= qz:
+        return False
+    sa = _side(bx, by, cx, cy, qx, qy)
+    if _side(cx, cy, ax, ay, qx, qy) != sa or _side(ax, ay, bx, by, qx, qy) != sa:
+        return False
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    if area == 0.0:
+        return False
+    # height of the triangle's plane over q (barycentric weights from the edge functions)
+    wa = (bx - qx) * (cy - qy) - (by - qy) * (cx - qx)
+    wb = (cx - qx) * (ay - qy) - (cy - qy) * (ax - qx)
+    wc = area - wa - wb
+    return (wa * az + wb * bz + wc * cz) / area > qz
+
+
+@njit(cache=True)
+def inside_surface(x, surface_tris, center):
+    """Whether ``center`` is inside the closed surface ``surface_tris`` (3D): the parity
+    of the crossings of the vertical ray up from it (exact for a surface that does not
+    pass through itself; a point on the surface may count either way)."""
+    crossings = 0
+    for f in range(surface_tris.shape[0]):
+        if _crosses_above(x, surface_tris, f, center[0], center[1], center[2]):
+            crossings += 1
+    return crossings % 2 == 1
+
+
+@njit(cache=True)
+def sphere_contact_faces(
+    x, v, inv_mass, faces, n_surface, near, center, velocity, radius, friction, dt, force_out
+):
+    """:func:`sphere_contact` against ``faces``, every boundary triangle of every element
+    (3D, :func:`gradelastic_env.sim.faces.element_faces`), of which the first
+    ``n_surface`` are the surface triangles; the counterpart of
+    :func:`circle_contact_sides`.
+
+    The interior faces keep the sphere out of the body when the surface elements in
+    front of it are squeezed flat or pushed past the next layer: it then pushes the
+    next layer, whose faces it meets from their outward side. They can only be within
+    reach when a surface triangle is, or when the centre is inside the body
+    (:func:`inside_surface`); otherwise (the usual case, the sphere away from the body)
+    one scan of the surface triangles decides it and the interior faces are not looked
+    at. Otherwise the faces whose box comes within the sphere's are gathered into the
+    workspace ``near (len(faces), 3)`` (in their order, so the surface triangles come
+    first) and resolved by :func:`sphere_contact`'s sweeps over those few. Same
+    arguments and result as :func:`sphere_contact`."""
+    _check_args(radius, friction, dt)
+    qx = center[0]
+    qy = center[1]
+    qz = center[2]
+    rs = radius * (1.0 + DEPTH_TOLERANCE)
+    reach = False
+    crossings = 0
+    for f in range(n_surface):
+        if _tri_within(x, faces, f, qx, qy, qz, rs):
+            reach = True
+            break  # the faces near it are gathered whatever the parity
+        if _crosses_above(x, faces, f, qx, qy, qz):
+            crossings += 1
+    if not (reach or crossings % 2 == 1):  # away from the body
+        force_out[0] = 0.0
+        force_out[1] = 0.0
+        force_out[2] = 0.0
+        return 0
+    m = _gather(x, faces, near, qx, qy, qz, rs, False)
+    return _triangle_sweep(x, v, inv_mass, near[:m], False, center, velocity, radius,
+                           friction, dt, force_out)
+
+
+@njit(cache=True)
+def _gather(x, faces, near, qx, qy, qz, rs, horizontal):
+    """Copy the faces whose box reaches the box ``q ± rs`` (only its ``x, y`` with
+    ``horizontal``) into ``near``, in order; returns how many."""
+    m = 0
+    for f in range(faces.shape[0]):
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        if (min(x[a, 0], x[b, 0], x[c, 0]) > qx + rs
+                or max(x[a, 0], x[b, 0], x[c, 0]) < qx - rs):
+            continue
+        if (min(x[a, 1], x[b, 1], x[c, 1]) > qy + rs
+                or max(x[a, 1], x[b, 1], x[c, 1]) < qy - rs):
+            continue
+        if not horizontal and (min(x[a, 2], x[b, 2], x[c, 2]) > qz + rs
+                               or max(x[a, 2], x[b, 2], x[c, 2]) < qz - rs):
+            continue
+        near[m, 0] = a
+        near[m, 1] = b
+        near[m, 2] = c
+        m += 1
+    return m
+
+
+@njit(cache=True)
+def cylinder_contact_faces(
+    x, v, inv_mass, faces, n_surface, near, center, velocity, radius, friction, dt, force_out
+):
+    """:func:`cylinder_contact` against every element face, as
+    :func:`sphere_contact_faces` is :func:`sphere_contact`'s: one scan of the surface
+    triangles when the cylinder is away from the body; otherwise the faces whose
+    horizontal box comes within the cylinder's go into ``near`` and are resolved. A
+    cylinder's axis inside the body pierces a surface triangle, which is then within
+    reach, so no separate inside test is needed. Same arguments and result."""
+    _check_args(radius, friction, dt)
+    qx = center[0]
+    qy = center[1]
+    rs = radius * (1.0 + DEPTH_TOLERANCE)
+    reach = False
+    for f in range(n_surface):
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        ax = x[a, 0]
+        ay = x[a, 1]
+        bx = x[b, 0]
+        by = x[b, 1]
+        cx = x[c, 0]
+        cy = x[c, 1]
+        if min(ax, bx, cx) > qx + rs or max(ax, bx, cx) < qx - rs:
+            continue
+        if min(ay, by, cy) > qy + rs or max(ay, by, cy) < qy - rs:
+            continue
+        u, s, w = closest_to_axis(qx, qy, ax, ay, bx, by, cx, cy)
+        dx = u * ax + s * bx + w * cx - qx
+        dy = u * ay + s * by + w * cy - qy
+        if dx * dx + dy * dy < rs * rs:
+            reach = True
+            break
+    if not reach:  # away from the body
+        force_out[0] = 0.0
+        force_out[1] = 0.0
+        force_out[2] = 0.0
+        return 0
+    m = _gather(x, faces, near, qx, qy, center[2], rs, True)
+    return _triangle_sweep(x, v, inv_mass, near[:m], True, center, velocity, radius,
+                           friction, dt, force_out)

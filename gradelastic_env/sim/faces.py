@@ -28,7 +28,7 @@ import numpy as np
 from .contact import surface_triangles
 from .mesh import Mesh
 
-__all__ = ["ElementFaces", "element_faces"]
+__all__ = ["ElementFaces", "element_faces", "conforming_faces"]
 
 
 @dataclass(frozen=True)
@@ -134,3 +134,63 @@ def _voxels_by_element(labels: np.ndarray, n_elements: int) -> list[np.ndarray]:
     idx, lab = idx[order], lab[order]
     bounds = np.searchsorted(lab, np.arange(n_elements + 1))
     return [idx[bounds[e]:bounds[e + 1]] for e in range(n_elements)]
+
+
+def conforming_faces(mesh: Mesh) -> ElementFaces:
+    """:func:`element_faces` with every coarse interior face that finer elements meet
+    replaced by those elements' triangles of it, reversed (so still outward from the
+    coarse element): every vertex that lies on an interior face is then a corner of
+    triangles of that face on both sides.
+
+    What the manipulator's contact needs (:func:`~gradelastic_env.sim.contact.sphere_contact_faces`):
+    a coarse face's two triangles leave its hanging vertices out, so a vertex in the
+    middle of it would be held only by the fine side's triangles, which face away from
+    a manipulator coming from the coarse side, and it could be pushed through. At rest
+    the replacement covers the same square, so each element is still closed by its
+    triangles; the surface triangles are the same, first."""
+    faces = element_faces(mesh)
+    ns = faces.n_surface
+    tris = faces.triangles[ns:]
+    owner = faces.element[ns:]
+    lattice = np.rint(np.asarray(mesh.rest_positions) / mesh.voxel_size).astype(np.int64)
+    # interior triangles come in pairs, one square each: (q0 q1 q2), (q0 q2 q3)
+    t0, t1 = tris[0::2], tris[1::2]
+    corners = lattice[np.stack([t0[:, 0], t0[:, 1], t0[:, 2], t1[:, 2]], axis=1)]
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    axis = np.argmin(hi - lo, axis=1)
+    rows = np.arange(len(t0))
+    sign = np.sign(np.cross(corners[:, 1] - corners[:, 0],
+                            corners[:, 2] - corners[:, 0])[rows, axis])
+    size = (hi - lo).max(axis=1)
+    plane = lo[rows, axis]
+    finer: dict[int, np.ndarray] = {}
+    groups: dict[tuple[int, int], list[int]] = {}
+    for k in range(len(t0)):
+        groups.setdefault((int(axis[k]), int(plane[k])), []).append(k)
+    for members in groups.values():
+        idx = np.asarray(members)
+        if len(np.unique(size[idx])) < 2:
+            continue  # one size in this plane: nothing hangs
+        for k in idx:
+            other = idx[(sign[idx] == -sign[k]) & (size[idx] < size[k])]
+            if not len(other):
+                continue
+            inside = np.all((lo[other] >= lo[k]) & (hi[other] <= hi[k]), axis=1)
+            if inside.any():
+                finer[int(k)] = other[inside]
+    out_tris = [faces.triangles[:ns]]
+    out_owner = [faces.element[:ns]]
+    for k in range(len(t0)):
+        if k in finer:
+            fine = np.concatenate([t0[finer[k]], t1[finer[k]]])
+            out_tris.append(fine[:, [0, 2, 1]])  # reversed: outward from the coarse side
+            out_owner.append(np.full(len(fine), owner[2 * k]))
+        else:
+            out_tris.append(tris[2 * k:2 * k + 2])
+            out_owner.append(owner[2 * k:2 * k + 2])
+    triangles = np.ascontiguousarray(np.concatenate(out_tris), dtype=np.int64)
+    element = np.concatenate(out_owner).astype(np.int64)
+    order = np.argsort(element, kind="stable").astype(np.int64)
+    counts = np.bincount(element, minlength=mesh.n_elements)
+    tri_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return ElementFaces(triangles, element, ns, tri_offsets, order)

@@ -16,7 +16,11 @@ import numpy as np
 from . import checks
 from .checks import ParameterError
 
-__all__ = ["HalfPlane", "Plasticity", "Manipulator", "half_planes"]
+__all__ = ["HalfPlane", "Plasticity", "Manipulator", "MANIPULATOR_SHAPES", "half_planes"]
+
+#: The manipulator's shapes (:attr:`Manipulator.shape`), in the order of the kernels'
+#: shape flag (``MANIPULATOR_SHAPES.index(shape)``: 0 ball, 1 cylinder).
+MANIPULATOR_SHAPES = ("ball", "cylinder")
 
 
 @dataclass(frozen=True)
@@ -61,12 +65,20 @@ class Plasticity:
 
 @dataclass(frozen=True)
 class Manipulator:
-    """A kinematic rigid circle (sphere in 3D) moved by the caller.
+    """A kinematic rigid circle (sphere in 3D) or vertical cylinder moved by the caller.
 
     ``position``: initial centre (length 2 or 3, the body's dimension); ``max_speed``
     (>= 0): the largest speed it may be given (the sub-step keeps its per-sub-step
     move below ``step_fraction · min(radius, voxel_size)``, ``step_fraction`` in
     ``(0, 1]``); ``friction``: Coulomb μ >= 0 against the body.
+
+    ``shape``: ``"ball"`` (default: a circle in 2D, a sphere in 3D) or ``"cylinder"``
+    (3D only; a world refuses it in 2D): a rigid vertical cylinder of ``radius``
+    whose axis runs along the last coordinate (``z``, up) through ``position[:2]``,
+    unbounded in height, so contact is in the horizontal plane (its normal is
+    horizontal; ``position[2]`` and a vertical velocity do not change where it
+    touches, though friction acts on the vertical sliding too). The paper's circle
+    seen from above, for pushing a 3D body on a table.
     """
 
     radius: float
@@ -74,8 +86,11 @@ class Manipulator:
     max_speed: float = 1.0
     friction: float = 0.5
     step_fraction: float = 0.25
+    shape: str = "ball"
 
     def __post_init__(self):
+        if not isinstance(self.shape, str) or self.shape not in MANIPULATOR_SHAPES:
+            raise ParameterError("Manipulator.shape", "'ball' or 'cylinder'", self.shape)
         checks.positive("Manipulator.radius", self.radius)
         p = np.asarray(self.position, dtype=np.float64) if _numeric(self.position) else None
         if p is None or p.shape not in ((2,), (3,)) or not np.all(np.isfinite(p)):

@@ -27,11 +27,12 @@ from numba import get_num_threads
 from . import checks
 from .advance import advance, advance_parallel
 from .base import WorldBase
-from .contact import element_sides, surface_triangles
+from .contact import element_sides
 from .elastic import element_energy, rest_determinants
+from .faces import conforming_faces
 from .mesh import Mesh
 from .self_contact import gate_energies, opposite_entries
-from .settings import HalfPlane, Manipulator, Plasticity
+from .settings import MANIPULATOR_SHAPES, HalfPlane, Manipulator, Plasticity
 from .state import SimulationDiverged, StepResult, WorldState
 from .stepping import (
     DEFAULT_MAX_SUBSTEPS,
@@ -235,14 +236,21 @@ class World(WorldBase):
         """The mesh's constant arrays, as the kernels take them."""
         d = self.dim
         if self.manipulator is not None:
-            # 2D: the manipulator meets every element side, the surface edges first
-            self._surface = (element_sides(mesh.element_offsets, mesh.element_vertices,
-                                           mesh.surface_edges) if d == 2
-                             else surface_triangles(mesh.surface_faces))
-            self._n_surface = len(mesh.surface_edges) if d == 2 else len(self._surface)
+            # the manipulator meets every element side (2D) or face (3D), the surface
+            # first, so that it cannot get inside the body
+            if d == 2:
+                self._surface = element_sides(mesh.element_offsets, mesh.element_vertices,
+                                              mesh.surface_edges)
+                self._n_surface = len(mesh.surface_edges)
+            else:
+                faces = conforming_faces(mesh)
+                self._surface = faces.triangles
+                self._n_surface = faces.n_surface
+            self._shape = MANIPULATOR_SHAPES.index(self.manipulator.shape)
         else:
             self._surface = np.zeros((0, d), dtype=np.int64)
             self._n_surface = 0
+            self._shape = 0
         self._offsets = np.ascontiguousarray(mesh.element_offsets, dtype=np.int64)
         self._verts = np.ascontiguousarray(mesh.element_vertices, dtype=np.int64)
         self._vinc_offsets = np.ascontiguousarray(mesh.vertex_incidence_offsets, dtype=np.int64)
@@ -311,7 +319,7 @@ class World(WorldBase):
         center, mvel = new("center", (d,)), new("mvel", (d,))
         center[:] = self._center  # checked by the surroundings
         self._center, self._mvel = center, mvel
-        self._near = new("near", self._surface.shape, np.int64)  # sides within reach
+        self._near = new("near", self._surface.shape, np.int64)  # sides (faces) within reach
         n_s = len(self._sc_verts)
         self._sc_order = new("sc_order", (n_s, 2), np.int64)
         self._sc_order[:] = np.arange(n_s, dtype=np.int64)[:, None]
@@ -396,7 +404,7 @@ class World(WorldBase):
         m = self.manipulator
         return (m is not None, self._center, self._mvel, 0.0 if m is None else float(m.radius),
                 0.0 if m is None else float(m.friction), self._surface, self._n_surface,
-                self._near, self._force_step, self._force_sum)
+                self._near, self._force_step, self._force_sum, self._shape)
 
     def _surroundings(self) -> tuple:
         # built per step, from the attributes: a caller may change the table's
@@ -633,9 +641,12 @@ class World(WorldBase):
         m = self.manipulator
         if m is None:
             return reach
+        # a cylinder reaches any height: its reach is in the horizontal plane
+        axes = 2 if m.shape == "cylinder" else self.dim
         for b in np.flatnonzero(self._body_tangled):
-            reach[b] = manipulator_within_reach(self._x[self._vertex_body == b], self._center,
-                                                m.radius, m.max_speed, T, self.mesh.voxel_size)
+            reach[b] = manipulator_within_reach(self._x[self._vertex_body == b, :axes],
+                                                self._center[:axes], m.radius, m.max_speed, T,
+                                                self.mesh.voxel_size)
         return reach
 
     # --- energies --------------------------------------------------------------------
