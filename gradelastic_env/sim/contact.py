@@ -884,10 +884,12 @@ def sphere_contact_faces(
     The interior faces keep the sphere out of the body when the surface elements in
     front of it are squeezed flat or pushed past the next layer: it then pushes the
     next layer, whose faces it meets from their outward side. They can only be within
-    reach when a surface triangle is, or when the centre is inside the body
-    (:func:`inside_surface`); otherwise (the usual case, the sphere away from the body)
-    one scan of the surface triangles decides it and the interior faces are not looked
-    at. Otherwise the faces whose box comes within the sphere's are gathered into the
+    reach when a surface triangle is, when the centre is inside the body
+    (:func:`inside_surface`), or, in a body folded over itself (its surface layer
+    slid round a fast sphere, past the vertices behind it), when a vertex is inside
+    the sphere; otherwise (the usual case, the sphere away from the body) one scan of
+    the surface triangles and one of the vertices decide it and the interior faces are
+    not looked at. Otherwise the faces whose box comes within the sphere's are gathered into the
     workspace ``near (len(faces), 3)`` (in their order, so the surface triangles come
     first) and resolved by :func:`sphere_contact`'s sweeps over those few. Same
     arguments and result as :func:`sphere_contact`."""
@@ -904,14 +906,30 @@ def sphere_contact_faces(
             break  # the faces near it are gathered whatever the parity
         if _crosses_above(x, faces, f, qx, qy, qz):
             crossings += 1
-    if not (reach or crossings % 2 == 1):  # away from the body
-        force_out[0] = 0.0
+    if not (reach or crossings % 2 == 1 or _vertex_within(x, qx, qy, qz, rs, False)):
+        force_out[0] = 0.0  # away from the body
         force_out[1] = 0.0
         force_out[2] = 0.0
         return 0
     m = _gather(x, faces, near, qx, qy, qz, rs, False)
     return _triangle_sweep(x, v, inv_mass, near[:m], False, center, velocity, radius,
                            friction, dt, force_out)
+
+
+@njit(cache=True)
+def _vertex_within(x, qx, qy, qz, rs, horizontal):
+    """Whether any vertex is within ``rs`` of ``q`` (horizontally with ``horizontal``)."""
+    r2 = rs * rs
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - qx
+        dy = x[i, 1] - qy
+        d2 = dx * dx + dy * dy
+        if not horizontal:
+            dz = x[i, 2] - qz
+            d2 += dz * dz
+        if d2 < r2:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -948,7 +966,8 @@ def cylinder_contact_faces(
     triangles when the cylinder is away from the body; otherwise the faces whose
     horizontal box comes within the cylinder's go into ``near`` and are resolved. A
     cylinder's axis inside the body pierces a surface triangle, which is then within
-    reach, so no separate inside test is needed. Same arguments and result."""
+    reach, so no separate inside test is needed (a vertex inside the cylinder, in a
+    folded body, also counts). Same arguments and result."""
     _check_args(radius, friction, dt)
     qx = center[0]
     qy = center[1]
@@ -974,8 +993,8 @@ def cylinder_contact_faces(
         if dx * dx + dy * dy < rs * rs:
             reach = True
             break
-    if not reach:  # away from the body
-        force_out[0] = 0.0
+    if not (reach or _vertex_within(x, qx, qy, 0.0, rs, True)):
+        force_out[0] = 0.0  # away from the body
         force_out[1] = 0.0
         force_out[2] = 0.0
         return 0
