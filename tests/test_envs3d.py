@@ -11,7 +11,7 @@ import pytest
 
 import gradelastic_env  # noqa: F401
 from gradelastic_env.envs.features import farthest_points
-from gradelastic_env.envs.shape3d import ScriptedPress, target_cut
+from gradelastic_env.envs.shape3d import ScriptedPress, press_recipe
 
 PUSH3D, SHAPE3D = "GradElastic/Push3D-v0", "GradElastic/Shape3D-v0"
 
@@ -27,8 +27,11 @@ def test_every_episode_starts_at_rest_on_the_table(env_id):
         assert np.all(base.world.velocities == 0.0)
         # resting on the table: its lowest vertices at the floor, none below it
         assert abs(x[:, 2].min()) < 1e-9
-        shapes.append(x - np.array([*base.body_centre()[:2], 0.0]))
-    # the same settled shape every episode, moved in the table's plane only
+        rel = x - np.array([*base.body_centre()[:2], 0.0])
+        yaw = getattr(base, "target_angle", 0.0)  # Shape3D turns the body with its target
+        c, s = np.cos(yaw), np.sin(yaw)
+        shapes.append(rel @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+    # the same settled shape every episode, moved in the table's plane (and turned)
     np.testing.assert_allclose(shapes[0], shapes[1], atol=1e-12)
     # and it stays at rest when nothing touches it (the settling was done)
     env.reset(seed=2)
@@ -113,45 +116,53 @@ def test_the_sphere_stays_above_the_table_and_inside_the_arena():
     assert base.world.manipulator_position[2] == pytest.approx(high[2])
 
 
-def test_shape3d_iou_is_one_on_the_uncut_body_and_drops_with_the_cut():
-    env = gym.make(SHAPE3D, targets=["flat_1.0", "flat_0.6"])
+def test_every_default_target_starts_below_the_threshold_and_keeps_the_volume():
+    env = gym.make(SHAPE3D)
     base = env.unwrapped
-    ious = {}
-    for seed in range(6):
+    seen = set()
+    for seed in range(12):
         _, info = env.reset(seed=seed)
-        ious[base.target_kind] = info["iou"]
-    # the uncut target is the settled body itself (scaled by 1): the same voxels
-    assert ious["flat_1.0"] == 1.0
-    assert ious["flat_0.6"] < 0.7
-    # every target keeps the body's volume (to a voxel layer of the grid)
-    env.reset(seed=0)
-    counts = base._target_grid.sum(), base.body_grid().sum()
-    assert abs(counts[0] - counts[1]) < 0.05 * counts[1]
+        seen.add(base.target_kind)
+        assert info["iou"] < base.config["success_threshold"] - 0.05
+        # a pressed shape keeps the body's volume (plastic flow keeps it): to a few %
+        # of the voxels (the grid's staircase)
+        counts = base._target_grid.sum(), base.body_grid().sum()
+        assert abs(counts[0] - counts[1]) < 0.05 * counts[1]
+    assert seen == set(base.config["targets"])
 
 
-@pytest.mark.parametrize("kind", ["flat_0.7", "dent_0.4", "squeeze_0.6"])
-def test_target_cuts(kind):
+@pytest.mark.parametrize("kind", ["flat_0.7", "dent_0.3", "squeeze_0.6"])
+def test_press_recipes_stay_above_the_table_and_end_above_the_body(kind):
     h, r, rd = 0.4, 0.2, 0.1
-    top, side = np.array([0.0, 0.0, 0.39]), np.array([0.19, 0.0, 0.2])
-    keeps = target_cut(kind, np.stack([top, side]), h, r, rd, 0.0)
-    # flat and dent remove the top centre, not the side; a squeeze across x the side
-    assert keeps.tolist() == ([True, False] if kind.startswith("squeeze") else [False, True])
+    points = press_recipe(kind, h, r, rd)
+    assert np.all([p[2] >= rd for p, _ in points])  # the sphere never below the table
+    assert points[0][0][2] > h + rd and points[-1][0][2] > h + rd
+    assert sum(hold for _, hold in points) > 0
 
 
-def test_scripted_press_raises_the_iou():
-    """The reference policy presses the body toward a target (its success rate over many
-    episodes is measured by the bench, not here)."""
-    env = gym.make(SHAPE3D, targets=["flat_0.7"])
+def test_the_scripted_press_reaches_its_target():
+    """The press that made the target, replayed from the episode's start (its success
+    rate over many episodes is measured by the bench; here two episodes)."""
+    env = gym.make(SHAPE3D, targets=["squeeze_0.6", "dent_0.5"])
+    for seed in (0, 1):
+        obs, info = env.reset(seed=seed)
+        start = info["iou"]
+        policy = ScriptedPress(env)
+        for _ in range(200):
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            if terminated or truncated:
+                break
+        assert terminated and info["is_success"] and info["iou"] > start + 0.1
+
+
+def test_zero_action_leaves_the_target_unreached():
+    env = gym.make(SHAPE3D)
     obs, info = env.reset(seed=0)
-    start = info["iou"]
-    policy = ScriptedPress(env)
-    best = start
-    for _ in range(150):
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
-        best = max(best, info["iou"])
+    for _ in range(200):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
         if terminated or truncated:
             break
-    assert best > start + 0.05
+    assert truncated and not info["is_success"]
 
 
 @pytest.mark.parametrize("kwargs,match", [
@@ -204,3 +215,22 @@ def test_mouse_action_heads_for_the_table_point_under_the_mouse():
     heading = goal - base.world.manipulator_position[:2]
     np.testing.assert_allclose(action, np.clip(heading / (base._speed * base._dt), -1, 1),
                                atol=1e-9)
+
+
+def test_a_turned_start_turns_each_elements_rotation_with_it():
+    from gradelastic_env.envs.tabletop3d import _yaw_quaternions
+
+    def matrix(q):
+        w, x, y, z = q
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(5, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    yaw = 0.7
+    c, s = np.cos(yaw), np.sin(yaw)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    for before, after in zip(q, _yaw_quaternions(q, yaw)):
+        np.testing.assert_allclose(matrix(after), turn @ matrix(before), atol=1e-12)

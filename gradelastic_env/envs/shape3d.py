@@ -1,24 +1,30 @@
 """GradElastic/Shape3D-v0: press an elasto-plastic 3D body on a table into a target
-shape with a rigid sphere; and a scripted reference policy for it."""
+shape with a rigid sphere; and the scripted presses that make the targets."""
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from ..sim.checks import ParameterError
 from .occupancy import grid_iou, occupancy
 from .tabletop3d import Tabletop3DEnv
 
-__all__ = ["Shape3DEnv", "TARGETS_3D", "target_cut", "ScriptedPress"]
+__all__ = ["Shape3DEnv", "TARGETS_3D", "press_recipe", "ScriptedPress"]
 
 # The default target family (the ``targets`` keyword of scenes/shape3d.yaml): a
-# flattened top, dents of two depths pressed into the top by the sphere, a squeeze
-# from two opposite sides. Each is the body as it rests on the table, cut so, then
-# scaled about its base centre to the body's volume (plastic flow keeps it).
-TARGETS_3D = ("flat_0.7", "dent_0.35", "dent_0.5", "squeeze_0.65")
+# flattened top, dents of two depths, a squeeze from two opposite sides. Each target
+# is the body as the sphere leaves it after that press (press_recipe), run once at
+# construction on the settled body: every target is a shape the clay can take.
+TARGETS_3D = ("flat_0.7", "dent_0.3", "dent_0.5", "squeeze_0.6")
 GRID = 32  # cells across the IoU grid (its height follows the body's)
 TARGET_DIRECTIONS = 32  # observed target extents
+HOLD_STEPS = 6  # control steps a press is held, so that the clay creeps
+SETTLE_STEPS = 20  # control steps after the last press, the sphere withdrawn
+ARRIVED = 1e-9  # the sphere is at a waypoint (the drive reaches it exactly, to round-off)
+
+
+# (scene settings, target kind) -> the pressed shape (see Shape3DEnv._pressed)
+_PRESSED: dict = {}
 
 
 def _parameter(kind: str) -> float:
@@ -28,23 +34,46 @@ def _parameter(kind: str) -> float:
         raise ValueError(f"target {kind!r} needs a number after '_' (e.g. 'flat_0.7')") from None
 
 
-def target_cut(kind: str, p: np.ndarray, height: float, radius: float, dent_radius: float,
-               angle: float) -> np.ndarray:
-    """Whether points ``p (..., 3)`` (relative to the body's base centre on the table)
-    are kept by the cut of ``kind``, for a body ``height`` tall and ``radius`` wide:
-    ``flat_F`` keeps ``z <= F height``; ``dent_D`` removes a sphere of ``dent_radius``
-    pressed ``D height`` into the top centre; ``squeeze_F`` keeps ``|p . n| <= F
-    radius`` for the horizontal direction ``n`` at ``angle``."""
-    p = np.asarray(p, dtype=np.float64)
+def press_recipe(kind: str, height: float, radius: float, sphere: float) -> list:
+    """The sphere's waypoints ``[(point (3,), hold steps), ...]`` of the press ``kind``,
+    in the frame of the body's base centre on the table (its ``x`` axis along the
+    target's direction), for a body ``height`` tall and ``radius`` wide and a sphere
+    of radius ``sphere``:
+
+    - ``flat_F``: the sphere's underside down to ``F height`` at the top centre and at
+      four points half a radius round it, going up in between (a flattened top);
+    - ``dent_D``: down ``D height`` into the top centre (a dent of the sphere's size);
+    - ``squeeze_F``: from ``+x`` at a little under half the height until the sphere
+      reaches ``F radius`` from the axis, then the same from ``-x`` (over the top in
+      between).
+
+    Each press is held ``HOLD_STEPS`` steps; the sphere starts and ends above the
+    body."""
     f = _parameter(kind)
+    up = height + 1.5 * sphere
+    above = (np.array([0.0, 0.0, up]), 0)
+    points = [above]
     if kind.startswith("flat_"):
-        return p[..., 2] <= f * height
-    if kind.startswith("dent_"):
-        centre = np.array([0.0, 0.0, height - f * height + dent_radius])
-        return np.sum((p - centre) ** 2, axis=-1) > dent_radius**2
-    if kind.startswith("squeeze_"):
-        return np.abs(p[..., 0] * np.cos(angle) + p[..., 1] * np.sin(angle)) <= f * radius
-    raise ValueError(f"unknown target {kind!r}; allowed: flat_F, dent_D, squeeze_F")
+        low = f * height + sphere
+        for x, y in ((0.0, 0.0), (0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5)):
+            points += [(np.array([x * radius, y * radius, up]), 0),
+                       (np.array([x * radius, y * radius, low]), HOLD_STEPS),
+                       (np.array([x * radius, y * radius, up]), 0)]
+    elif kind.startswith("dent_"):
+        points += [(np.array([0.0, 0.0, (1.0 - f) * height + sphere]), HOLD_STEPS), above]
+    elif kind.startswith("squeeze_"):
+        side = radius + 1.5 * sphere
+        mid = max(0.45 * height, sphere)
+        for sign in (1.0, -1.0):
+            points += [(np.array([sign * side, 0.0, up]), 0),
+                       (np.array([sign * side, 0.0, mid]), 0),
+                       (np.array([sign * (f * radius + sphere), 0.0, mid]), HOLD_STEPS),
+                       (np.array([sign * side, 0.0, mid]), 0),
+                       (np.array([sign * side, 0.0, up]), 0)]
+        points.append(above)
+    else:
+        raise ValueError(f"unknown target {kind!r}; allowed: flat_F, dent_D, squeeze_F")
+    return points
 
 
 def _fibonacci_directions(n: int) -> np.ndarray:
@@ -144,7 +173,7 @@ class Shape3DEnv(Tabletop3DEnv):
         super().__init__(render_mode=render_mode, **kwargs)
         for kind in self.config["targets"]:
             try:
-                target_cut(kind, np.zeros((1, 3)), 1.0, 1.0, 0.1, 0.0)
+                press_recipe(kind, 1.0, 1.0, 0.1)
             except ValueError as exc:
                 raise ParameterError("targets", f"a list of target kinds ({exc})",
                                      list(self.config["targets"])) from None
@@ -163,6 +192,15 @@ class Shape3DEnv(Tabletop3DEnv):
         c = (np.arange(GRID) + 0.5) * cell - reach
         z = (np.arange(nz) + 0.5) * cell
         self._grid_points = np.stack(np.meshgrid(c, c, z, indexing="ij"), axis=-1)
+        # every target: the settled body after its press, relative to its base centre
+        # (the same scene always presses to the same shape: made once per process)
+        key = repr(sorted((k, repr(v)) for k, v in self.config.items()
+                          if k not in ("render_width", "render_height", "camera")))
+        self._target_shapes = {}
+        for kind in self.config["targets"]:
+            if (key, kind) not in _PRESSED:
+                _PRESSED[key, kind] = self._pressed(kind)
+            self._target_shapes[kind] = _PRESSED[key, kind]
 
     def _goal_size(self) -> int:
         return TARGET_DIRECTIONS
@@ -176,25 +214,60 @@ class Shape3DEnv(Tabletop3DEnv):
         self.target_kind = targets[self.target_index]
         self.target_angle = float(rng.uniform(0.0, np.pi))
         body = rng.uniform(-0.1, 0.1, size=2) * self._half
-        self._place(body, self._sample_manipulator_start(body))
+        # the body turned with the target: the target is this body pressed, so the two
+        # match voxel for voxel however the target points
+        self._place(body, self._sample_manipulator_start(body), yaw=self.target_angle)
         self._set_grid()
         self._iou = self.iou()
 
+    def _pressed(self, kind: str) -> np.ndarray:
+        """The settled body after the press ``kind`` (:func:`press_recipe`) and
+        ``SETTLE_STEPS`` steps with the sphere withdrawn: positions relative to the
+        body's base centre (under its centre of mass, on the table)."""
+        w = self.world
+        state = self._settled.copy()
+        recipe = press_recipe(kind, self._settled_height, self._settled_radius, self._radius)
+        state.manipulator_position[:] = recipe[0][0]
+        w.reset()
+        w.set_state(state)
+        for point, hold in recipe[1:]:
+            for _ in range(4 * GRID):  # at most (a waypoint is a few steps away)
+                if np.allclose(w.manipulator_position, point, rtol=0.0, atol=ARRIVED):
+                    break
+                self._head_for(point)
+                w.step(self._dt)
+            w.manipulator_velocity = np.zeros(3)
+            for _ in range(hold):
+                w.step(self._dt)
+        for _ in range(SETTLE_STEPS):
+            w.step(self._dt)
+        x = w.positions.copy()
+        centre = self._mass_fraction @ x
+        x[:, :2] -= centre[:2]
+        w.reset()
+        return x
+
+    def _head_for(self, point: np.ndarray) -> None:
+        """Drive the sphere toward ``point`` at up to full speed for one step."""
+        pos = self.world.manipulator_position
+        action = np.clip((point - pos) / (self._speed * self._dt), -1.0, 1.0)
+        target = np.clip(pos + action * self._speed * self._dt, self._drive_low,
+                         self._drive_high)
+        self.world.manipulator_velocity = (target - pos) / self._dt
+
     def _set_grid(self) -> None:
-        """The target on the IoU grid: the settled body cut as the target says, scaled
-        about its base centre so that it keeps the body's volume (measured on the
-        grid); and its extent along the observed directions from its centroid."""
-        args = (self.target_kind, self._settled_height, self._settled_radius, self._radius,
-                self.target_angle)
+        """The target on the IoU grid: its pressed shape turned by the target's angle
+        about the vertical; and its extent along the observed directions from its
+        centroid."""
+        c, s = np.cos(self.target_angle), np.sin(self.target_angle)
+        shape = self._target_shapes[self.target_kind] @ np.array(
+            [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        self._target_grid = occupancy(shape, self._triangles, self._grid_origin,
+                                      self._grid_cell, self._grid_shape)
         points = self._grid_points
-        whole = self._settled_grid(1.0)
-        kept = whole & target_cut(args[0], points, *args[1:])
-        scale = (np.count_nonzero(whole) / max(np.count_nonzero(kept), 1)) ** (1.0 / 3.0)
-        self._target_grid = self._settled_grid(scale) & target_cut(args[0], points / scale,
-                                                                   *args[1:])
         centroid = points[self._target_grid].mean(axis=0)
         self._target_centroid = centroid
-        # the target's extent along each direction from its centroid, to a cell
+        # the target's extent along each direction from its centroid, to half a cell
         extent = np.zeros(TARGET_DIRECTIONS)
         steps = np.arange(1, 2 * GRID + 1) * (0.5 * self._grid_cell)
         for j, u in enumerate(self._directions):
@@ -206,11 +279,6 @@ class Shape3DEnv(Tabletop3DEnv):
             first_out = int(np.argmin(inside)) if not inside.all() else len(steps)
             extent[j] = steps[first_out - 1] if first_out > 0 else 0.0
         self._target_extent = extent
-
-    def _settled_grid(self, scale: float) -> np.ndarray:
-        """The settled body, scaled by ``scale`` about its base centre, on the IoU grid."""
-        return occupancy(self._settled.positions * scale, self._triangles, self._grid_origin,
-                         self._grid_cell, self._grid_shape)
 
     def body_grid(self) -> np.ndarray:
         """The body voxelised on the IoU grid (placed under its centre of mass)."""
@@ -254,66 +322,37 @@ class Shape3DEnv(Tabletop3DEnv):
 
 
 class ScriptedPress:
-    """A reference policy for Shape3D-v0 that reads the env's state (not a learner).
-
-    It picks the voxel of the body that sticks out of the target deepest (farthest
-    from the target), brings the sphere outside it along the line from the
-    centroid (up over the body, across, then down when it has to go round), and
-    presses it in along that line; a press lasts until the sphere gets there or
-    ``PRESS_STEPS`` steps have passed, then the next voxel is picked.
+    """The press that made the episode's target (:func:`press_recipe`), replayed from
+    the sphere's start: a reference policy that reads the env's state (the target's
+    kind and direction, the body's place at reset), not a learner.
 
     ``policy = ScriptedPress(env); action = policy(obs)`` for a (wrapped) Shape3D env;
-    call :meth:`reset` (or make a new one) after ``env.reset``."""
-
-    PRESS_STEPS = 12
+    make a new one (or call :meth:`reset`) after each ``env.reset``."""
 
     def __init__(self, env):
         self.env = env.unwrapped
         self.reset()
 
     def reset(self) -> None:
-        self._press = None  # (approach, press point, steps left)
-
-    def _pick(self):
         e = self.env
+        c, s = np.cos(e.target_angle), np.sin(e.target_angle)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         centre = e.body_centre()
         base = np.array([centre[0], centre[1], 0.0])
-        excess = e.body_grid() & ~e._target_grid
-        if not excess.any():
-            return None
-        # the excess voxel deepest outside the target (ties: the first in grid order)
-        depth = distance_transform_edt(~e._target_grid)
-        idx = np.argwhere(excess)
-        far = int(np.argmax(depth[excess]))
-        cells = e._grid_origin + (idx + 0.5) * e._grid_cell
-        rel = cells - e._target_centroid
-        u = rel[far] / max(float(np.linalg.norm(rel[far])), 1e-12)
-        point = base + cells[far]
-        r = e._radius
-        return [point + u * (r + e._grid_cell), point - 0.5 * r * u, self.PRESS_STEPS, False]
+        recipe = press_recipe(e.target_kind, e._settled_height, e._settled_radius, e._radius)
+        self._plan = [(base + turn @ point, hold) for point, hold in recipe]
+        self._held = 0
 
     def __call__(self, obs=None) -> np.ndarray:
         e = self.env
         pos = np.asarray(e.world.manipulator_position)
-        r = e._radius
-        if self._press is None or self._press[2] <= 0:
-            self._press = self._pick()
-            if self._press is None:
+        while self._plan:
+            point, hold = self._plan[0]
+            if not np.allclose(pos, point, rtol=0.0, atol=ARRIVED):
+                return np.clip((point - pos) / (e._speed * e._dt), -1.0, 1.0)
+            if self._held < hold:
+                self._held += 1
                 return np.zeros(3)
-        approach, press, left, pressing = self._press
-        if pressing:
-            goal = press
-            self._press[2] = left - 1
-            if np.linalg.norm(press - pos) < 0.1 * r:
-                self._press[2] = 0
-        elif np.linalg.norm(approach - pos) < 0.3 * r:
-            self._press[3] = True
-            goal = press
-        elif np.linalg.norm((approach - pos)[:2]) > 0.3 * r:
-            # go round: up to clear the body's top, then across
-            safe = max(float(e.world.positions[:, 2].max()) + 1.3 * r, approach[2])
-            goal = (np.array([pos[0], pos[1], safe]) if pos[2] < safe - 0.2 * r
-                    else np.array([approach[0], approach[1], safe]))
-        else:
-            goal = approach
-        return np.clip((goal - pos) / (e._speed * e._dt), -1.0, 1.0)
+            self._plan.pop(0)
+            self._held = 0
+        return np.zeros(3)

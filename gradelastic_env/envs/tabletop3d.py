@@ -186,10 +186,19 @@ class Tabletop3DEnv(TabletopEnv):
             return 0.0
         return min(float(positions[:, 2].max()) + 1.5 * self._radius, self._ceiling)
 
-    def _place(self, body_centre: np.ndarray, manipulator: np.ndarray) -> None:
-        """The settled body with its centre of mass above ``body_centre`` (x, y), the
-        manipulator at ``manipulator`` (x, y, z), both still."""
+    def _place(self, body_centre: np.ndarray, manipulator: np.ndarray,
+               yaw: float = 0.0) -> None:
+        """The settled body turned by ``yaw`` [rad] about the vertical through its centre
+        of mass and moved so that it is above ``body_centre`` (x, y), the manipulator at
+        ``manipulator`` (x, y, z), both still."""
         state = self._settled.copy()
+        if yaw != 0.0:
+            c, s = np.cos(yaw), np.sin(yaw)
+            x, y = state.positions[:, 0].copy(), state.positions[:, 1].copy()
+            state.positions[:, 0] = c * x - s * y
+            state.positions[:, 1] = s * x + c * y
+            # each element's rotation turned with it (the warm starts stay the optimum)
+            state.rotations[:] = _yaw_quaternions(state.rotations, yaw)
         state.positions[:, 0] += body_centre[0]
         state.positions[:, 1] += body_centre[1]
         state.manipulator_position[:] = manipulator
@@ -256,3 +265,10 @@ class Tabletop3DEnv(TabletopEnv):
         delta = (target - pos)[:self.action_dim]
         return np.clip(delta / (self._speed * self._dt), -1.0, 1.0)
 
+
+def _yaw_quaternions(quaternions: np.ndarray, yaw: float) -> np.ndarray:
+    """``q_yaw * q`` for unit quaternions ``(w, x, y, z)`` ``(E, 4)``: each rotation
+    followed by a turn of ``yaw`` about the vertical."""
+    hw, hz = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    w, x, y, z = (quaternions[:, k] for k in range(4))
+    return np.stack([hw * w - hz * z, hw * x - hz * y, hw * y + hz * x, hw * z + hz * w], axis=1)

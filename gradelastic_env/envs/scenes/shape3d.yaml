@@ -14,7 +14,7 @@ control_dt: 0.05
 max_substeps: 10000
 manipulator_radius: 0.1  # the sphere
 manipulator_speed: 0.5
-manipulator_friction: 0.3
+manipulator_friction: 0.0   # a smooth press tool
 grade: 0
 max_level: null
 element_budget: null
@@ -24,7 +24,7 @@ plastic_yield: 0.08      # strain at which the rest shape starts to creep (above
 plastic_creep: 20.0      # creep rate [1/s] past the yield
 plastic_cap: 0.8         # largest relative change of an element's rest shape
 success_threshold: 0.85  # IoU with the target that ends the episode
-targets: [flat_0.7, dent_0.35, dent_0.5, squeeze_0.65]
+targets: [flat_0.7, dent_0.3, dent_0.5, squeeze_0.6]
 camera: null
 render_width: 256
 render_height: 256
