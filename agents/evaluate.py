@@ -1,11 +1,13 @@
 """Evaluate a trained run (or a baseline policy on the same env and seeds).
 
     python -m agents.evaluate RUN_DIR [--episodes N] [--deterministic] [--video]
-        [--policy trained|random|zero] [--model final|best] [--seed S]
+        [--policy trained|random|zero|scripted] [--model final|best] [--seed S]
 
 Rolls out N episodes of the run's environment (its resolved config, so the same
 mesh and scene) with episode ``i`` reset from seed ``S + i``, the trained policy
-seeing observations through the run's VecNormalize statistics. Episodes run on one
+seeing observations through the run's VecNormalize statistics; ``scripted`` is
+Shape3D-v0's reference policy (the press that made each episode's target,
+:class:`gradelastic_env.envs.shape3d.ScriptedPress`). Episodes run on one
 single env with the single-env form of the run's wrappers, whatever its
 ``vec_env`` (with ``native`` training saw their vector form: the same transform,
 see :mod:`agents.wrappers`). Prints a table
@@ -29,7 +31,7 @@ import yaml
 
 __all__ = ["main", "evaluate_run"]
 
-POLICIES = ("trained", "random", "zero")
+POLICIES = ("trained", "random", "zero", "scripted")
 FINAL_KEYS = {"distance": "mean_final_distance", "iou": "mean_final_iou"}
 
 
@@ -57,6 +59,14 @@ class _Policy:
         self.norm = None
         if kind == "random":
             env.action_space.seed(seed)
+        if kind == "scripted":
+            from gradelastic_env.envs.shape3d import ScriptedPress, Shape3DEnv
+
+            if not isinstance(env.unwrapped, Shape3DEnv) or cfg.get("wrappers"):
+                raise ValueError("--policy scripted is GradElastic/Shape3D-v0's reference "
+                                 "press, for a run without wrappers; this run is "
+                                 f"{cfg['env']} with wrappers {cfg.get('wrappers') or []}")
+            self.scripted = ScriptedPress(env)
         if kind != "trained":
             return
         from .config import _algorithms
@@ -71,7 +81,14 @@ class _Policy:
                 self.norm = pickle.load(f)
             self.norm.training = False
 
+    def start(self) -> None:
+        """A new episode began (the scripted press plans it: its target, the body)."""
+        if self.kind == "scripted":
+            self.scripted.reset()
+
     def __call__(self, obs):
+        if self.kind == "scripted":
+            return self.scripted(obs).astype(np.float32)
         if self.kind == "zero":
             return np.zeros(self.env.action_space.shape, dtype=np.float32)
         if self.kind == "random":
@@ -124,6 +141,7 @@ def evaluate_run(run_dir, episodes=20, policy="trained", deterministic=False, vi
     rows, frames = [], []
     for i in range(episodes):
         obs, info = env.reset(seed=seed + i)
+        act.start()
         record = video and i < video_episodes
         if record:
             frames.append(env.render())

@@ -74,6 +74,19 @@ def test_baselines_use_the_same_seeds(smoke_run, capsys, policy):
         assert result["success_rate"] == 0.0
 
 
+def test_scripted_policy_is_shape3ds_and_reaches_its_targets(smoke_run, tmp_path, capsys):
+    # a Push run has no scripted press
+    with pytest.raises(ValueError, match="scripted"):
+        evaluate_mod.evaluate_run(smoke_run, episodes=1, policy="scripted", log=lambda *a: None)
+    # a Shape3D run folder (evaluation needs only its config)
+    run = tmp_path / "shape3d"
+    run.mkdir()
+    (run / "config.yaml").write_text("env: GradElastic/Shape3D-v0\nenv_kwargs: {}\n")
+    assert evaluate_mod.main([str(run), "--episodes", "3", "--policy", "scripted"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["success_rate"] == 1.0 and "success_by_target" in result
+
+
 def test_seeds_reproduce_training_at_one_env(tmp_path):
     import torch
     from stable_baselines3 import PPO

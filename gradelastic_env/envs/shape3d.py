@@ -93,13 +93,17 @@ class Shape3DEnv(Tabletop3DEnv):
     under gravity; a rigid sphere driven by a velocity command in 3D presses it.
     Past a yield strain the body's rest shape creeps toward its deformed shape
     (keeping its volume), so dents stay. The task is to press the body into a target
-    shape drawn at every reset from ``targets``: the rest ball with its top cut flat
-    (``flat_F``: at ``F`` of its height), with a dent of the sphere's size pressed
-    ``D`` of its height into the top (``dent_D``), or cut by two vertical planes at
-    ``+-F`` of its radius across a random horizontal direction (``squeeze_F``),
-    each scaled to the body's volume and placed under the body's centre of mass on
-    the table. Success is the intersection over union of the two shapes, voxelised
-    on a ``32``-cell grid around the target, reaching ``success_threshold``.
+    shape drawn at every reset from ``targets``, each the body as a scripted press of
+    the sphere leaves it (:func:`press_recipe`, run once on the settled body at
+    construction, so every target is a shape this clay can take): a top pressed flat
+    down to ``F`` of its height (``flat_F``), a dent of the sphere's size ``D`` of its
+    height deep in the top (``dent_D``), or a squeeze from two opposite sides to ``F``
+    of its radius (``squeeze_F``), turned by a random angle about the vertical (the
+    body turned with it). Success is the intersection over union of the body and the
+    target under the body's centre of mass, both voxelised on a ``32``-cell grid,
+    reaching ``success_threshold``. The default threshold, 0.85, is above every
+    default target's start (at most 0.80) and the press that made the target, replayed
+    (:class:`ScriptedPress`), reaches it in every one of 60 episodes.
 
     ## Action Space
 
@@ -135,8 +139,9 @@ class Shape3DEnv(Tabletop3DEnv):
     ## Starting State
 
     The body at rest on the table as it settled under gravity at construction,
-    centred within ``0.1`` of the arena centre; a target kind and orientation drawn
-    uniformly; the sphere at rest above the table, clear of the body.
+    centred within ``0.1`` of the arena centre and turned with the target; a target
+    kind and orientation drawn uniformly; the sphere at rest above the body's top,
+    clear of it.
 
     ## Episode End
 
@@ -147,12 +152,12 @@ class Shape3DEnv(Tabletop3DEnv):
     ## Arguments
 
     As for ``GradElastic/Push3D-v0`` (without ``goal_tolerance``; the manipulator is
-    the sphere), plus ``plastic_yield``, ``plastic_creep``, ``plastic_cap`` (as in
+    the sphere, smooth by default: ``manipulator_friction = 0``), plus ``plastic_yield``, ``plastic_creep``, ``plastic_cap`` (as in
     Shape-v0), ``success_threshold`` (an IoU in ``(0, 1]``) and ``targets`` (a list
     of target kinds); defaults from ``gradelastic_env/envs/scenes/shape3d.yaml``.
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``,
     ``diverged``, ``is_success``, ``iou``, ``target_index`` and the reward terms.
-    :class:`ScriptedPress` is a reference policy that reads the env's state.
+    :class:`ScriptedPress` is the reference policy (the target's own press).
 
     ## Version History
 
@@ -331,9 +336,12 @@ class ScriptedPress:
 
     def __init__(self, env):
         self.env = env.unwrapped
-        self.reset()
+        self._plan = []
+        if hasattr(self.env, "target_kind"):  # the env was reset: plan its episode
+            self.reset()
 
     def reset(self) -> None:
+        """Plan the episode the env has just been reset to."""
         e = self.env
         c, s = np.cos(e.target_angle), np.sin(e.target_angle)
         turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
