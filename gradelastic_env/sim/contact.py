@@ -89,6 +89,7 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "AXIS_FACING",
     "CONTACT_PASSES",
     "DEPTH_TOLERANCE",
     "circle_contact",
@@ -112,6 +113,12 @@ CONTACT_PASSES = 8
 #: are round-off from the previous correction (a resolved contact sits at exactly
 #: ``radius``), and re-resolving them would only inflate the contact count.
 DEPTH_TOLERANCE = 1e-9
+
+#: The cylinder meets a face unless the face looks away from its axis by more than
+#: this cosine (its outward normal within 60 degrees of the horizontal direction from
+#: the axis to the contact point): side faces only from their outward side, as the
+#: sphere meets them, and faces that look up or down (horizontal at rest) from either.
+AXIS_FACING = 0.5
 
 # A closest point closer than this fraction of the radius to the centre has no
 # usable direction ``p - c``; the element's inward normal is used instead.
@@ -638,10 +645,9 @@ def _axis_geometry(x, tris, f, qx, qy, r, rs):
     Returns ``(hit, u, s, w, nx, ny, nz, depth)`` as :func:`_tri_geometry`, with the
     closest point ``p`` to the axis (:func:`closest_to_axis`), the horizontal unit
     normal ``n`` from the axis towards ``p`` (``nz = 0``) and ``depth = r -`` the
-    horizontal distance. Outward side: the axis must be on the side the triangle's
-    outward normal's horizontal part points to; a horizontal triangle (no horizontal
-    normal) is never in contact itself, its vertices are held by the side faces that
-    share them."""
+    horizontal distance. Outward side: a face that looks away from the axis (see
+    :data:`AXIS_FACING`) is not met; a pierced face (the axis through it, distance 0)
+    is pushed along its inward horizontal normal, and not at all if it is horizontal."""
     a = tris[f, 0]
     b = tris[f, 1]
     c = tris[f, 2]
@@ -663,13 +669,20 @@ def _axis_geometry(x, tris, f, qx, qy, r, rs):
     if not dist2 < rs * rs:  # also skips NaN
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     dist = math.sqrt(dist2)
-    # Horizontal part of the outward normal (b - a) x (c - a), unnormalised.
+    # The outward normal (b - a) x (c - a), unnormalised.
     e1z = x[b, 2] - x[a, 2]
     e2z = x[c, 2] - x[a, 2]
     mx = (by - ay) * e2z - e1z * (cy - ay)
     my = e1z * (cx - ax) - (bx - ax) * e2z
     if dist > _DEGENERATE * r:
-        if not (dx * mx + dy * my) < 0.0:
+        # Skip a face that looks away from the axis (cosine of its normal with the
+        # direction axis -> p above AXIS_FACING): its outward side is away from the
+        # axis, which is then inside its element, and pushing it would pull it
+        # through. A face that looks up or down (a top terrace, tilted either way by
+        # the deformation) is cut sideways by the cylinder and is pushed aside.
+        mz = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        lm3 = math.sqrt(mx * mx + my * my + mz * mz)
+        if not (dx * mx + dy * my) < AXIS_FACING * dist * lm3:
             return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         return True, u, s, w, dx / dist, dy / dist, 0.0, r - dist
     lm = math.sqrt(mx * mx + my * my)
