@@ -381,3 +381,12 @@ def test_issue_case_sphere_no_longer_inverts_elements():
 def test_driven_manipulator_does_not_invert_elements(shape):
     ratio, _, _ = _drive(shape, 12, 1.0, False)
     assert ratio > 0.0
+
+
+def test_the_baseline_models_refuse_a_cylinder():
+    from gradelastic_env.bench.baselines import MassSpringWorld
+
+    mesh = build_mesh(make_shape("ball", 3, 4), voxel_size=0.25)
+    with pytest.raises(ParameterError, match="manipulator.shape"):
+        MassSpringWorld(mesh, manipulator=Manipulator(radius=0.2, position=(-0.5, 0.5, 0.5),
+                                                      shape="cylinder"))

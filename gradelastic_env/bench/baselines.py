@@ -457,6 +457,9 @@ class LatticeWorld(WorldBase):
             control_dt=control_dt, safety_factor=safety_factor, manipulator=manipulator,
             energy_blowup=energy_blowup)
         d = self.dim
+        if manipulator is not None and manipulator.shape != "ball":
+            raise ParameterError("manipulator.shape", "'ball' for the baseline models",
+                                 manipulator.shape)
         if manipulator is not None:
             self._surface = (np.ascontiguousarray(mesh.surface_edges, dtype=np.int64) if d == 2
                              else surface_triangles(mesh.surface_faces))

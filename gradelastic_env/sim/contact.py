@@ -1,9 +1,21 @@
 """Contact of the rigid manipulator with the body's surface (DESIGN.md §5).
 
-The manipulator is a *kinematic* circle (2D) or sphere (3D): the caller sets its
-centre and velocity for the current sub-step, and the body answers. Contact is
-tested against surface *edges* (2D) and surface *triangles* (3D), not only against
-vertices, so the circle cannot slip between two vertices.
+The manipulator is a *kinematic* circle (2D), sphere or vertical cylinder (3D): the
+caller sets its centre and velocity for the current sub-step, and the body answers.
+Contact is tested against *edges* (2D) and *triangles* (3D), not only against
+vertices, so the circle cannot slip between two vertices. The world resolves it
+against every element side (:func:`element_sides`, :func:`circle_contact_sides`) or
+face (:func:`gradelastic_env.sim.faces.conforming_faces`,
+:func:`sphere_contact_faces`, :func:`cylinder_contact_faces`), not only the surface,
+so that a manipulator that squeezes the surface layer flat pushes the next layer
+instead of getting between the layers.
+
+The cylinder (:func:`cylinder_contact`) is the sphere's algorithm in the horizontal
+plane: a rigid cylinder of ``radius`` round the vertical line (``z``, the last
+coordinate) through ``center[:2]``, unbounded in height; each triangle's point
+closest to that line (:func:`closest_to_axis`) and a horizontal normal, so that
+without friction it never pushes along ``z``; it meets side faces from their
+outward side and faces that look up or down from either (:data:`AXIS_FACING`).
 
 Array layout (``V`` vertices, ``d`` dimensions, float64 unless stated):
 
@@ -17,6 +29,11 @@ Array layout (``V`` vertices, ``d`` dimensions, float64 unless stated):
 * ``surface_tris (T, 3) int64`` — 3D, counter-clockwise seen from outside (the
   outward normal is ``(b - a) x (c - a)``); build it once with
   :func:`surface_triangles` from the mesh's quads;
+* ``faces (F, 3) int64``, ``n_surface`` — 3D, every element's boundary triangles,
+  each outward from its element, the ``n_surface`` surface triangles first
+  (:class:`~gradelastic_env.sim.faces.ElementFaces`); ``sides (S, 2)`` likewise in 2D;
+* ``near`` — workspace of the shape of ``faces`` (``sides``): the ones within reach
+  are copied into it per call (nothing is allocated);
 * ``center (d,)`` [length], ``velocity (d,)`` [length/s] — the manipulator, already
   moved to where it is at the end of this sub-step;
 * ``force_out (d,)`` — written with the force *on the manipulator* averaged over

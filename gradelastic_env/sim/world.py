@@ -128,7 +128,10 @@ class World(WorldBase):
             element and sub-step (warm started; each stops once converged to
             ``ROTATION_TOL``); the solves that hit it are counted in
             :attr:`rotation_cap_hits`.
-        manipulator: :class:`Manipulator` or ``None``.
+        manipulator: :class:`Manipulator` or ``None``. It is resolved against every
+            element side (2D) or face (3D, :func:`~gradelastic_env.sim.faces.conforming_faces`),
+            not only the surface, so it cannot get inside the body; in 3D its
+            ``shape`` may be ``"cylinder"`` (a vertical cylinder, for a table scene).
         parallel: use the ``prange`` kernels (``NUMBA_NUM_THREADS`` sets the threads).
         self_contact: keep the body from passing through itself: no element pressed
             inside out, no surface vertex through a surface edge
