@@ -1,9 +1,21 @@
 """Contact of the rigid manipulator with the body's surface (DESIGN.md §5).
 
-The manipulator is a *kinematic* circle (2D) or sphere (3D): the caller sets its
-centre and velocity for the current sub-step, and the body answers. Contact is
-tested against surface *edges* (2D) and surface *triangles* (3D), not only against
-vertices, so the circle cannot slip between two vertices.
+The manipulator is a *kinematic* circle (2D), sphere or vertical cylinder (3D): the
+caller sets its centre and velocity for the current sub-step, and the body answers.
+Contact is tested against *edges* (2D) and *triangles* (3D), not only against
+vertices, so the circle cannot slip between two vertices. The world resolves it
+against every element side (:func:`element_sides`, :func:`circle_contact_sides`) or
+face (:func:`gradelastic_env.sim.faces.conforming_faces`,
+:func:`sphere_contact_faces`, :func:`cylinder_contact_faces`), not only the surface,
+so that a manipulator that squeezes the surface layer flat pushes the next layer
+instead of getting between the layers.
+
+The cylinder (:func:`cylinder_contact`) is the sphere's algorithm in the horizontal
+plane: a rigid cylinder of ``radius`` round the vertical line (``z``, the last
+coordinate) through ``center[:2]``, unbounded in height; each triangle's point
+closest to that line (:func:`closest_to_axis`) and a horizontal normal, so that
+without friction it never pushes along ``z``; it meets side faces from their
+outward side and faces that look up or down from either (:data:`AXIS_FACING`).
 
 Array layout (``V`` vertices, ``d`` dimensions, float64 unless stated):
 
@@ -17,6 +29,11 @@ Array layout (``V`` vertices, ``d`` dimensions, float64 unless stated):
 * ``surface_tris (T, 3) int64`` — 3D, counter-clockwise seen from outside (the
   outward normal is ``(b - a) x (c - a)``); build it once with
   :func:`surface_triangles` from the mesh's quads;
+* ``faces (F, 3) int64``, ``n_surface`` — 3D, every element's boundary triangles,
+  each outward from its element, the ``n_surface`` surface triangles first
+  (:class:`~gradelastic_env.sim.faces.ElementFaces`); ``sides (S, 2)`` likewise in 2D;
+* ``near`` — workspace of the shape of ``faces`` (``sides``): the ones within reach
+  are copied into it per call (nothing is allocated);
 * ``center (d,)`` [length], ``velocity (d,)`` [length/s] — the manipulator, already
   moved to where it is at the end of this sub-step;
 * ``force_out (d,)`` — written with the force *on the manipulator* averaged over
@@ -89,6 +106,7 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "AXIS_FACING",
     "CONTACT_PASSES",
     "DEPTH_TOLERANCE",
     "circle_contact",
@@ -112,6 +130,12 @@ CONTACT_PASSES = 8
 #: are round-off from the previous correction (a resolved contact sits at exactly
 #: ``radius``), and re-resolving them would only inflate the contact count.
 DEPTH_TOLERANCE = 1e-9
+
+#: The cylinder meets a face unless the face looks away from its axis by more than
+#: this cosine (its outward normal within 60 degrees of the horizontal direction from
+#: the axis to the contact point): side faces only from their outward side, as the
+#: sphere meets them, and faces that look up or down (horizontal at rest) from either.
+AXIS_FACING = 0.5
 
 # A closest point closer than this fraction of the radius to the centre has no
 # usable direction ``p - c``; the element's inward normal is used instead.
@@ -638,10 +662,9 @@ def _axis_geometry(x, tris, f, qx, qy, r, rs):
     Returns ``(hit, u, s, w, nx, ny, nz, depth)`` as :func:`_tri_geometry`, with the
     closest point ``p`` to the axis (:func:`closest_to_axis`), the horizontal unit
     normal ``n`` from the axis towards ``p`` (``nz = 0``) and ``depth = r -`` the
-    horizontal distance. Outward side: the axis must be on the side the triangle's
-    outward normal's horizontal part points to; a horizontal triangle (no horizontal
-    normal) is never in contact itself, its vertices are held by the side faces that
-    share them."""
+    horizontal distance. Outward side: a face that looks away from the axis (see
+    :data:`AXIS_FACING`) is not met; a pierced face (the axis through it, distance 0)
+    is pushed along its inward horizontal normal, and not at all if it is horizontal."""
     a = tris[f, 0]
     b = tris[f, 1]
     c = tris[f, 2]
@@ -663,13 +686,20 @@ def _axis_geometry(x, tris, f, qx, qy, r, rs):
     if not dist2 < rs * rs:  # also skips NaN
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     dist = math.sqrt(dist2)
-    # Horizontal part of the outward normal (b - a) x (c - a), unnormalised.
+    # The outward normal (b - a) x (c - a), unnormalised.
     e1z = x[b, 2] - x[a, 2]
     e2z = x[c, 2] - x[a, 2]
     mx = (by - ay) * e2z - e1z * (cy - ay)
     my = e1z * (cx - ax) - (bx - ax) * e2z
     if dist > _DEGENERATE * r:
-        if not (dx * mx + dy * my) < 0.0:
+        # Skip a face that looks away from the axis (cosine of its normal with the
+        # direction axis -> p above AXIS_FACING): its outward side is away from the
+        # axis, which is then inside its element, and pushing it would pull it
+        # through. A face that looks up or down (a top terrace, tilted either way by
+        # the deformation) is cut sideways by the cylinder and is pushed aside.
+        mz = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        lm3 = math.sqrt(mx * mx + my * my + mz * mz)
+        if not (dx * mx + dy * my) < AXIS_FACING * dist * lm3:
             return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         return True, u, s, w, dx / dist, dy / dist, 0.0, r - dist
     lm = math.sqrt(mx * mx + my * my)
