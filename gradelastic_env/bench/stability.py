@@ -29,7 +29,9 @@ gradational mesh):
   undo), and the body must recover. Run on a
   body whose shear-wave speed is 50 body lengths/s (``E = 1e4``) and on the
   environments' soft material (``E = 4``: 1 body length/s). A case also fails when
-  the circle's centre is ever inside the body's outline (``penetrated_steps``);
+  the circle's centre is ever inside the body's outline (``penetrated_steps``). In
+  3D the same with a sphere and with a vertical cylinder through a ball 8 across
+  (``E = 4`` and ``1e4``; 1 and 50 body lengths/s, and pinning at 50);
 * ``start`` — mirrored (inside out), squashed flat (zero height) and randomly
   scrambled starts, 2D and 3D (ball 8 across; the scrambled 3D start also at full
   resolution and on a ball 16 across). These starts are *tangled*
@@ -149,6 +151,7 @@ def _run_world(world: World, X, body, max_time, control_dt, energy_ref, drive=No
     dev = shape_deviation(world.positions, X, body)
     finite, note = True, ""
     edges = np.asarray(world.mesh.surface_edges)
+    triangles = surface_triangles(world.mesh.surface_faces) if world.dim == 3 else None
     inside = []
     while t < max_time - 1e-12:
         if drive is not None:
@@ -166,8 +169,10 @@ def _run_world(world: World, X, body, max_time, control_dt, energy_ref, drive=No
             finite, note = False, f"non-finite state at t={t:.4g}"
             break
         e_max = max(e_max, e)
-        if world.manipulator is not None and world.dim == 2 and centre_inside(
-                world.positions, edges, world.manipulator_position):
+        if world.manipulator is not None and (
+                centre_inside(world.positions, edges, world.manipulator_position)
+                if world.dim == 2 else
+                centre_inside_3d(world.positions, triangles, world.manipulator_position)):
             inside.append(t)
         dev = shape_deviation(world.positions, X, body)
         if dev <= RECOVERY_TOL and t >= settle_from:
@@ -213,25 +218,32 @@ def relax_case(name: str, group: str, *, dim: int = 2, size: int = 16, stiffness
 def sweep_case(name: str, group: str, *, speed: float, stiffness: float = 4.0,
                control_dt: float = 1.0 / 30.0, wall: bool = False, size: int = 16,
                max_time: float | None = None, table_friction: float = 1.0,
-               table_drag: float = 1.0) -> dict:
+               table_drag: float = 1.0, dim: int = 2, shape: str = "ball") -> dict:
     """A circle of radius 0.15 moves at ``speed`` body lengths/s along +x through the
     body's place (table friction and drag, no gravity). ``wall``: a wall just behind
     the body, and the circle stops touching it, pinning the body as the environments'
-    arena can. The circle stops after its travel; the body must recover its shape."""
-    mesh = _ball(2, size, stiffness)
+    arena can. The circle stops after its travel; the body must recover its shape.
+    ``dim=3``: the same with a sphere (``shape="ball"``) or a vertical cylinder
+    (``shape="cylinder"``) through the body's centre height."""
+    mesh = _ball(dim, size, stiffness)
     X = np.asarray(mesh.rest_positions)
     body = float(np.max(np.ptp(X, axis=0)))
     c = X.mean(axis=0)
     radius = 0.15
     x_start = c[0] - 0.5 - radius - 0.05
     walls = ()
+    across = np.zeros(dim)  # the wall's normal, facing the body
+    across[0] = -1.0
     if wall:
         x_wall = c[0] + 0.5 + 0.05
-        walls = (HalfPlane((-1.0, 0.0), -x_wall, 0.3),)
+        walls = (HalfPlane(tuple(across), -x_wall, 0.3),)
         x_stop = x_wall - radius
     else:
         x_stop = c[0] + 1.0
-    manip = Manipulator(radius=radius, position=(x_start, c[1]), max_speed=speed, friction=0.3)
+    start = c.copy()
+    start[0] = x_start
+    manip = Manipulator(radius=radius, position=tuple(start), max_speed=speed, friction=0.3,
+                        shape=shape)
     gamma = 4.0 * math.sqrt(stiffness)
     world = World(mesh, damping=gamma, table_friction=table_friction, table_drag=table_drag,
                   walls=walls, manipulator=manip, control_dt=control_dt)
@@ -242,11 +254,15 @@ def sweep_case(name: str, group: str, *, speed: float, stiffness: float = 4.0,
         if t < retreat_at:
             p = w.manipulator_position
             step = min(speed * control_dt, max(x_stop - p[0], 0.0))
-            w.manipulator_velocity = (step / control_dt, 0.0)
+            velocity = np.zeros(dim)
+            velocity[0] = step / control_dt
+            w.manipulator_velocity = velocity
         else:  # the circle is lifted off; the table's Coulomb friction is released
             # (its linear drag stays, which stops the body without holding it)
-            w.manipulator_velocity = (0.0, 0.0)
-            w.manipulator_position = (c[0] - 100.0, c[1])
+            away = c.copy()
+            away[0] -= 100.0
+            w.manipulator_velocity = np.zeros(dim)
+            w.manipulator_position = away
             w.table_friction = 0.0
 
     cw = math.sqrt(stiffness / 4.0)
@@ -259,7 +275,8 @@ def sweep_case(name: str, group: str, *, speed: float, stiffness: float = 4.0,
     wall_t = time.perf_counter() - wall_t
     finite, erel, sub, rec, dev, t, steps, note, inside = out
     res = _result(name, group, finite, erel, ACTIVE_ENERGY_BOUND, sub, rec, True, dev, t,
-                  wall_t, steps, note, penetrated_steps=inside, dim=2, stiffness=stiffness,
+                  wall_t, steps, note, penetrated_steps=inside, dim=dim, shape=shape,
+                  stiffness=stiffness,
                   control_dt=control_dt, manipulator_speed=speed, pinned=wall,
                   table_friction=table_friction, elements=mesh.n_elements,
                   vertices=mesh.n_vertices)
@@ -451,6 +468,18 @@ def _cases(quick: bool):
         cases.append((f"manipulator pin 50 E={E:g}", lambda E=E: sweep_case(
             f"manipulator 50 body lengths/s pinning against a wall, E={E:g}", "manipulator",
             speed=50.0, wall=True, stiffness=E)))
+    # 3D: a sphere and a vertical cylinder (Push3D's) through a ball 8 across, soft
+    # (E = 4, a shear-wave speed of 0.8 body lengths/s) and stiff (E = 1e4: 41), at
+    # the slowest and fastest speeds, and pinning it against a wall
+    for shape in ("ball", "cylinder"):
+        for E in (1e4, 4.0):
+            for v, pinned in ((1.0, False), (50.0, False), (50.0, True)):
+                label = (f"3D {'sphere' if shape == 'ball' else 'cylinder'} "
+                         f"{'pin ' if pinned else ''}{v:g} E={E:g}")
+                cases.append((label, lambda v=v, E=E, shape=shape, pinned=pinned, label=label:
+                              sweep_case(f"{label} body lengths/s, ball 8 across", "manipulator",
+                                         speed=v, stiffness=E, wall=pinned, size=8, dim=3,
+                                         shape=shape)))
     # The pinning squeeze of the soft body on coarser and finer meshes too (it leaves
     # the body tangled: World.tangled)
     for size in (12, 24):
