@@ -69,3 +69,16 @@ def test_env_random_rollout_short():
     r = S.env_case("GradElastic/Push-v0", 200)
     assert r["finite"]
     assert r["max_energy_rel"] <= S.ACTIVE_ENERGY_BOUND
+
+
+@pytest.mark.parametrize("shape", ["ball", "cylinder"])
+@pytest.mark.parametrize("speed,wall", [(1.0, False), (50.0, True)])
+def test_3d_manipulator_on_soft_body(shape, speed, wall):
+    # a sphere or Push3D's vertical cylinder through (or pinning) a soft 3D ball: it
+    # must not end inside the body, and the body must recover its rest shape
+    r = S.sweep_case("t", "manipulator", speed=speed, stiffness=4.0, size=8, wall=wall,
+                     dim=3, shape=shape, max_time=20.0)
+    assert r["finite"]
+    assert r["penetrated_steps"] == 0
+    assert r["recovered"], r
+    assert r["passed"]
