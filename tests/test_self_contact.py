@@ -175,9 +175,8 @@ def test_state_round_trip_keeps_the_tangled_flag():
 
 def test_self_contact_settings():
     assert World(ball()).self_contact is True
-    assert World(build_mesh(make_shape("ball", 3, 4))).self_contact is False
-    with pytest.raises(ValueError, match="self_contact=True is implemented for 2D"):
-        World(build_mesh(make_shape("ball", 3, 4)), self_contact=True)
+    assert World(build_mesh(make_shape("ball", 3, 4))).self_contact is True  # 3D too
+    assert World(build_mesh(make_shape("ball", 3, 4)), self_contact=False).self_contact is False
     with pytest.raises(ValueError, match="self_contact must be True, False or None"):
         World(ball(), self_contact="yes")
     assert WorldState.__dataclass_fields__["tangled"].default is False

@@ -1,11 +1,12 @@
 """The fused kernels that run one whole control step: the sub-step loop over the
-range kernels of :mod:`~gradelastic_env.sim.elastic`, :mod:`~gradelastic_env.sim.contact`
-and :mod:`~gradelastic_env.sim.self_contact` (DESIGN.md §3, §5).
+range kernels of :mod:`~gradelastic_env.sim.elastic`, :mod:`~gradelastic_env.sim.contact`,
+:mod:`~gradelastic_env.sim.self_contact` and :mod:`~gradelastic_env.sim.self_contact_3d`
+(DESIGN.md §3, §5).
 
 Sub-step order: element forces (elastic + damping; plastic creep), per-vertex
 gather and ``v += dt a; x += dt v`` with table friction and the half-planes, then
 the manipulator moves by ``velocity · dt`` and its contact is resolved, with the
-surface's self-contact (2D) in turn.
+body's self-contact in turn.
 
 Arguments come in named bundles (tuples of arrays and numbers, built once by the
 world; only ``material`` changes with the sub-step length)::
@@ -22,6 +23,10 @@ world; only ``material`` changes with the sub-step length)::
                     force_step, force_sum)
     self_contact = (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices,
                     order, keys, reference, candidates, status, thickness, margin, exclude)
+                                                     2D: pair_entries (P, 3) opposite sides,
+                                                     edges (S, 2); 3D: the floored tetrahedra
+                                                     (P, 4), surface triangles (T, 3);
+                                                     order, keys, reference (n_s, d)
     work         = (entry_force, elem_energy, rot_scratch, cap_hits)
                                                      cap_hits (E,) int: 3D rotation solves
                                                      that hit max_iter (the world zeroes it)
@@ -44,6 +49,7 @@ from numba import njit, prange
 from . import contact as _contact_module
 from . import elastic as _elastic_module
 from . import self_contact as _self_contact_module
+from . import self_contact_3d as _self_contact_3d_module
 from . import tangled as _tangled_module
 from .contact import circle_contact_sides, sphere_contact
 from .elastic import (
@@ -58,6 +64,7 @@ from .elastic import (
 )
 from .numba_cache import tie_cache_to_callees
 from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
+from .self_contact_3d import self_contact_sweep_3d
 from .tangled import SHARED_ROTATION_ITERATIONS, shared_rotations
 
 __all__ = ["advance", "advance_parallel", "advance_batch", "advance_batch_parallel"]
@@ -149,8 +156,9 @@ def _contacts(dt, state, body, manipulator, self_contact, work):
     (:func:`gradelastic_env.sim.self_contact.self_contact_sweep`) and the
     manipulator's contact again, in turn, until a sweep of the constraints projects
     nothing (at most ``CONSTRAINT_PASSES``), so that the step ends with the
-    manipulator resolved. Returns the largest number of edges (triangles) the
-    manipulator touched in one call."""
+    manipulator resolved (3D: :func:`~gradelastic_env.sim.self_contact_3d.self_contact_sweep_3d`).
+    Returns the largest number of edges (triangles) the manipulator touched in one
+    call."""
     x, v, _, q = state
     has_manip, center, mvel = manipulator[0], manipulator[1], manipulator[2]
     contacts = 0
@@ -162,10 +170,17 @@ def _contacts(dt, state, body, manipulator, self_contact, work):
      reference, candidates, status, thickness, margin, exclude) = self_contact
     if on:
         for _ in range(CONSTRAINT_PASSES):
-            projected = self_contact_sweep(x, v, body[8], body[0], body[1], q, work[1], gate,
-                                           pair_offsets, pair_entries, rest, edges,
-                                           surface_vertices, order, keys, reference,
-                                           candidates, status, thickness, margin, exclude)
+            if x.shape[1] == 2:
+                projected = self_contact_sweep(x, v, body[8], body[0], body[1], q, work[1],
+                                               gate, pair_offsets, pair_entries, rest, edges,
+                                               surface_vertices, order, keys, reference,
+                                               candidates, status, thickness, margin, exclude)
+            else:
+                projected = self_contact_sweep_3d(x, v, body[8], body[0], body[1], q, work[1],
+                                                  gate, pair_offsets, pair_entries, rest, edges,
+                                                  surface_vertices, order, keys, reference,
+                                                  candidates, status, thickness, margin,
+                                                  exclude)
             if projected == 0:
                 break
             if has_manip:
@@ -344,4 +359,4 @@ for _kernel in (_mode, _share_rotation, _elements, _vertices, _end_energy, _mani
                 _contacts, _max_speed, _summary, advance, advance_parallel, _advance_copies,
                 advance_batch, advance_batch_parallel):
     tie_cache_to_callees(_kernel, _elastic_module, _contact_module, _self_contact_module,
-                         _tangled_module)
+                         _self_contact_3d_module, _tangled_module)

@@ -3,9 +3,10 @@
 
 Everything here is per connected body (``Mesh.element_body``): a state set from
 outside, or the state in which the manipulator lets go of a body, tangles the
-bodies that are, and the others are untouched. A body is tangled when an element's linear fit keeps less than
-``TANGLED_VOLUME_FLOOR`` of its rest area (volume) or is inside out (2D with
-self-contact: or a fan triangle is below its floor). It then relaxes with one
+bodies that are, and the others are untouched. A body is tangled when an element's
+linear fit keeps less than ``TANGLED_VOLUME_FLOOR`` of its rest area (volume) or is
+inside out (with self-contact: or a fan or opposite-side triangle, in 3D a fan or
+opposite-face tetrahedron, is below its floor). It then relaxes with one
 rotation shared by all elements, which cannot come to rest anywhere but at the rest
 shape, and is untangled once no element is below the floor and every element's own
 rotation is within ``TANGLED_ANGLE`` of the shared one: from there on each element
@@ -31,9 +32,11 @@ from numba import njit
 
 from . import elastic as _elastic_module
 from . import self_contact as _self_contact_module
+from . import self_contact_3d as _self_contact_3d_module
 from .elastic import _covariance_det, _fit, extract_rotation_3d, rotation_2d
 from .numba_cache import tie_cache_to_callees
 from .self_contact import _element_floors_met
+from .self_contact_3d import element_floors_met_3d
 
 __all__ = [
     "TANGLED_VOLUME_FLOOR",
@@ -80,17 +83,28 @@ def tangled_bodies(x, offsets, verts, q, element_body, check_fans, pair_offsets,
                    out):
     """``out[b] = 1`` for every body ``b`` in a tangled state: an element inside out or
     collapsed below ``TANGLED_VOLUME_FLOOR`` of its rest area (volume), or, with
-    ``check_fans`` (2D with self-contact), a fan triangle below its floor; 0 for the
-    others. Returns the number of tangled bodies."""
+    ``check_fans`` (self-contact on), a fan or opposite-side triangle (3D: fan or
+    opposite-face tetrahedron) below its floor; ``pair_offsets, pair_entries`` are the
+    self-contact's (2D: :func:`~gradelastic_env.sim.self_contact.opposite_entries`, 3D:
+    :func:`~gradelastic_env.sim.self_contact_3d.tetrahedra`). 0 for the others. Returns
+    the number of tangled bodies."""
     ratios = np.empty(out.shape[0])
     body_volume_ratios(x, offsets, verts, q, element_body, ratios)
     for b in range(out.shape[0]):
         out[b] = 0 if ratios[b] >= TANGLED_VOLUME_FLOOR else 1
     if check_fans:
+        two = x.shape[1] == 2
         for e in range(offsets.shape[0] - 1):
             b = element_body[e]
-            if not out[b] and not _element_floors_met(x, verts, q, offsets[e], offsets[e + 1],
-                                                      pair_offsets, pair_entries, e):
+            if out[b]:
+                continue
+            if two:
+                met = _element_floors_met(x, verts, q, offsets[e], offsets[e + 1], pair_offsets,
+                                          pair_entries, e)
+            else:
+                met = element_floors_met_3d(x, verts, q, offsets[e], offsets[e + 1],
+                                            pair_offsets, pair_entries, e)
+            if not met:
                 out[b] = 1
     count = 0
     for b in range(out.shape[0]):
@@ -208,4 +222,5 @@ def manipulator_within_reach(x: np.ndarray, center: np.ndarray, radius: float,
 
 
 for _kernel in (body_volume_ratios, tangled_bodies, body_rotation_gaps, shared_rotations):
-    tie_cache_to_callees(_kernel, _elastic_module, _self_contact_module)
+    tie_cache_to_callees(_kernel, _elastic_module, _self_contact_module,
+                         _self_contact_3d_module)

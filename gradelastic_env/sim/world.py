@@ -31,6 +31,7 @@ from .contact import element_sides, surface_triangles
 from .elastic import element_energy, rest_determinants
 from .mesh import Mesh
 from .self_contact import gate_energies, opposite_entries
+from .self_contact_3d import tetrahedra
 from .settings import HalfPlane, Manipulator, Plasticity
 from .state import SimulationDiverged, StepResult, WorldState
 from .stepping import (
@@ -82,14 +83,19 @@ __all__ = [
 ROTATION_TOL = 1e-10
 ROTATION_ITERATIONS = 128
 
-# Self-contact (2D), in voxels: surface vertices keep SELF_CONTACT_THICKNESS from
-# the surface edges they face; the candidate list holds the pairs within
+# Self-contact, in voxels: surface vertices keep SELF_CONTACT_THICKNESS from the
+# surface edges (3D: triangles) they face; the candidate list holds the pairs within
 # SELF_CONTACT_MARGIN and is renewed once the surface has moved (non-rigidly) by a
-# quarter of the difference; pairs closer than SELF_CONTACT_EXCLUDE at rest never
-# count. The thickness exceeds the manipulator's quarter voxel per sub-step.
+# quarter of the difference; pairs closer than SELF_CONTACT_EXCLUDE (3D:
+# SELF_CONTACT_EXCLUDE_3D) at rest never count. The thickness exceeds the
+# manipulator's quarter voxel per sub-step. In 3D a vertex is 1/sqrt(2) voxels from
+# the far triangle of a surface quad it is a corner of, and at least a voxel from any
+# triangle of a quad it is not on: the exclusion lies between, so a list at rest is
+# empty.
 SELF_CONTACT_THICKNESS = 0.3
 SELF_CONTACT_MARGIN = 0.8
 SELF_CONTACT_EXCLUDE = 0.5
+SELF_CONTACT_EXCLUDE_3D = 0.75
 
 # The status array of the self-contact kernels: list valid, candidate count,
 # overflows, tangled (the flag of gradelastic_env.sim.tangled rides along).
@@ -130,12 +136,13 @@ class World(WorldBase):
         manipulator: :class:`Manipulator` or ``None``.
         parallel: use the ``prange`` kernels (``NUMBA_NUM_THREADS`` sets the threads).
         self_contact: keep the body from passing through itself: no element pressed
-            inside out, no surface vertex through a surface edge
-            (:mod:`gradelastic_env.sim.self_contact`); ``None`` (default): on in 2D,
-            off in 3D, where it is not implemented (``True`` raises). In 2D the
-            manipulator is also resolved against every element side, not only the
-            surface (:func:`~gradelastic_env.sim.contact.element_sides`), so it cannot
-            get inside the body.
+            inside out, no surface vertex through a surface edge (3D: triangle)
+            (:mod:`gradelastic_env.sim.self_contact`,
+            :mod:`gradelastic_env.sim.self_contact_3d`); ``None`` (default) means on,
+            in 2D and 3D. In 2D the manipulator is also resolved against every element
+            side, not only the surface
+            (:func:`~gradelastic_env.sim.contact.element_sides`), so it cannot get
+            inside the body.
         energy_blowup: divergence when the elastic energy exceeds this factor times
             the energy scale of the step (see :meth:`energy_limit`).
         max_substeps: the most sub-steps one control step may take (an integer >=
@@ -176,7 +183,6 @@ class World(WorldBase):
             table_friction=table_friction, table_drag=table_drag, damping=damping,
             control_dt=control_dt, safety_factor=safety_factor, manipulator=manipulator,
             energy_blowup=energy_blowup)
-        d = self.dim
         self.volume_stiffness = checks.non_negative("volume_stiffness", volume_stiffness)
         if plasticity is not None and not isinstance(plasticity, Plasticity):
             raise checks.ParameterError("plasticity", "a Plasticity or None", plasticity)
@@ -185,12 +191,7 @@ class World(WorldBase):
         self.max_substeps = checks.integer("max_substeps", max_substeps, 1)
         self.parallel = checks.boolean("parallel", parallel)
         self_contact = checks.boolean("self_contact", self_contact, allow_none=True)
-        if self_contact is None:
-            self_contact = d == 2
-        if self_contact and d != 2:
-            raise ValueError("self_contact=True is implemented for 2D bodies only; "
-                             "use None or False in 3D")
-        self.self_contact = self_contact
+        self.self_contact = True if self_contact is None else self_contact
         self._pack_mesh(mesh)
         self._allocate()
         self.reset()
@@ -266,22 +267,28 @@ class World(WorldBase):
         self._vertex_body = np.ascontiguousarray(mesh.vertex_body, dtype=np.int64)
         # each body's first element: the warm start of its shared rotation
         self._body_first = np.unique(self._element_body, return_index=True)[1].astype(np.int64)
-        # self-contact: the surface and the element pairs it checks (empty when off)
-        if self.self_contact:
+        # self-contact: the surface and the element pairs it checks (empty when off).
+        # 2D: surface edges and each vertex's opposite side (pair_entries (P, 3));
+        # 3D: surface triangles and the floored tetrahedra (P, 4)
+        if self.self_contact and d == 2:
             self._sc_edges = np.ascontiguousarray(mesh.surface_edges, dtype=np.int64)
             self._sc_verts = np.ascontiguousarray(mesh.surface_vertices, dtype=np.int64)
             self._sc_pair_offsets, self._sc_pair_entries = opposite_entries(
                 mesh.rest_positions, self._offsets, self._verts)
+        elif self.self_contact:
+            self._sc_edges = np.ascontiguousarray(surface_triangles(mesh.surface_faces))
+            self._sc_verts = np.ascontiguousarray(mesh.surface_vertices, dtype=np.int64)
+            self._sc_pair_offsets, self._sc_pair_entries = tetrahedra(mesh)
         else:
-            self._sc_edges = np.zeros((0, 2), dtype=np.int64)
+            self._sc_edges = np.zeros((0, d), dtype=np.int64)
             self._sc_verts = np.zeros(0, dtype=np.int64)
             self._sc_pair_offsets = np.zeros(mesh.n_elements + 1, dtype=np.int64)
-            self._sc_pair_entries = np.zeros((0, 3), dtype=np.int64)
+            self._sc_pair_entries = np.zeros((0, d + 1), dtype=np.int64)
         self._sc_gate = gate_energies(self._k, self._offsets, self._q0)
         h = mesh.voxel_size
         self._sc_thickness = SELF_CONTACT_THICKNESS * h
         self._sc_margin = SELF_CONTACT_MARGIN * h
-        self._sc_exclude = SELF_CONTACT_EXCLUDE * h
+        self._sc_exclude = (SELF_CONTACT_EXCLUDE if d == 2 else SELF_CONTACT_EXCLUDE_3D) * h
 
     def _allocate(self, storage=None) -> None:
         """State and workspaces, allocated once, and the kernel's bundles over them
@@ -312,11 +319,11 @@ class World(WorldBase):
         center[:] = self._center  # checked by the surroundings
         self._center, self._mvel = center, mvel
         self._near = new("near", self._surface.shape, np.int64)  # sides within reach
-        n_s = len(self._sc_verts)
-        self._sc_order = new("sc_order", (n_s, 2), np.int64)
+        n_s = len(self._sc_verts)  # the broad phase: the surface sorted along each axis
+        self._sc_order = new("sc_order", (n_s, d), np.int64)
         self._sc_order[:] = np.arange(n_s, dtype=np.int64)[:, None]
-        self._sc_keys = new("sc_keys", (n_s, 2))
-        self._sc_ref = new("sc_ref", (n_s, 2))
+        self._sc_keys = new("sc_keys", (n_s, d))
+        self._sc_ref = new("sc_ref", (n_s, d))
         self._sc_cand = new("sc_cand", (4 * n_s + 16, 2), np.int64)
         self._sc_status = new("sc_status", (4,), np.int64)  # valid, count, overflows, tangled
         # tangled states, per connected body (gradelastic_env.sim.tangled)
@@ -543,7 +550,8 @@ class World(WorldBase):
         :attr:`tangled_bodies`): a state set from outside (:meth:`set_positions`), or
         left by the manipulator when it stops touching a body, with an element of
         that body inside out or collapsed to below ``TANGLED_VOLUME_FLOOR`` of its
-        rest area (volume) (2D with self-contact: or a fan triangle below its floor).
+        rest area (volume) (with self-contact: or a fan or opposite-side triangle, in 3D
+        a fan or opposite-face tetrahedron, below its floor).
         Each element fitting its own rotation, such a start can settle in a local
         minimum of the model's energy that is not the rest shape; so until no
         element of the body is below the floor and each element's own rotation is

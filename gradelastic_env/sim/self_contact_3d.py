@@ -1,0 +1,781 @@
+"""The body may not pass through itself (3D): its elements may not be pressed
+inside out, and a surface vertex may not pass through a surface triangle.
+
+The 3D counterpart of :mod:`gradelastic_env.sim.self_contact`, whose module
+docstring gives the why and the model; here are the differences. Per sub-step,
+after the manipulator's contact, the world sweeps the three constraints below
+(with the manipulator's contact again in between, until a sweep projects nothing,
+at most ``CONSTRAINT_PASSES``).
+
+Array layout (``V`` vertices, ``S`` surface vertices, ``T`` surface triangles,
+``E`` elements, ``nnz`` element entries):
+
+* ``x, v (V, 3)`` — positions and velocities, updated **in place**;
+* ``element_offsets, element_vertices`` — the mesh's elements; ``q (nnz, 3)`` — the
+  world's current rest offsets (plasticity changes them; the floors follow);
+* ``elem_energy (E,)``, ``gate_energy (E,)`` — as in 2D
+  (:func:`~gradelastic_env.sim.self_contact.gate_energies`);
+* ``tet_offsets (E+1,)``, ``tet_entries (P, 4) int64`` — per element, the
+  tetrahedra that keep a floor (:func:`tetrahedra`), as rows ``(k0, ka, kb, kc)``
+  of entries of ``element_vertices``: the apex ``k0`` (``-1``: the element's centre,
+  the mean of its vertices as in the force model) and a triangle ``a b c``
+  counter-clockwise seen from the apex's far side, so that the signed volume
+  ``det(a - p0, b - p0, c - p0) / 6`` is positive at rest. The fan rows
+  (``k0 = -1``) come first in each element;
+* ``rest (V, 3)`` — the mesh's rest positions (which surface pairs may touch);
+* ``surface_tris (T, 3) int64`` — counter-clockwise seen from outside
+  (:func:`~gradelastic_env.sim.contact.surface_triangles`: outward normal
+  ``(b - a) x (c - a)``);
+* ``surface_vertices (S,) int64``; ``order (S, 3) int64``, ``keys (S, 3)``,
+  ``reference (S, 3)`` — the broad phase's workspaces (the surface vertices sorted
+  along each axis; their positions when the candidates were listed);
+* ``candidates (C, 2) int64`` — ``(vertex, triangle)`` pairs tested each sub-step.
+
+Momentum and angular momentum are kept as in 2D: a constraint's gradient sums to
+zero and has no moment, so the mass-weighted position change ``m_i Δx_i = λ g_i``
+keeps the centre of mass and the velocity change along it keeps ``Σ m v`` and
+``Σ m x × v``; the angular momentum that the move itself takes, ``τ = λ Σ g_i × v_i``
+(a 3-vector now), is given back by the rigid spin ``Δv_i = ω × (x_i - c)`` of the
+constraint's vertices about their centre of mass with ``I ω = -τ``, ``I`` their
+inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it).
+
+1. *Elements keep their volume* (:func:`keep_elements_unfolded_3d`): every fan
+   tetrahedron — the element's centre and one of its boundary triangles
+   (:func:`gradelastic_env.sim.faces.element_faces`: each cell face of the element,
+   split along a diagonal, outward) — keeps ``ORIENTATION_FLOOR`` of its rest volume,
+   projected mass-weighted along the volume's gradient (the centre's share spread
+   over all the element's vertices), its shrinking rate removed and the angular
+   momentum given back. Fan tetrahedra of less than ``_FAN_MIN_SHARE`` of the
+   element's rest volume (corners of L-shaped pieces seen from a centre near their
+   side) are free, as in 2D.
+2. *Vertices stay inside their element* (same function): in an element with more
+   than eight vertices (more than a hexahedron's corners: the merged cells'
+   mid-points, and the hanging vertices that finer neighbours put on a coarse
+   element's faces and edges) every vertex keeps ``ORIENTATION_FLOOR`` of the rest
+   volume of the tetrahedron it makes with the boundary triangle that the ray from
+   it through the element's centre leaves the element by. **Hanging vertices**:
+   the boundary triangles of a coarse face have the face's corners only, so the
+   fan does not see the vertices in between; this opposite-face floor is what keeps
+   each of them from being pushed through its coarse element and out of the far
+   side, and toward the outside a hanging vertex is a corner of its finer
+   neighbours' triangles, whose fan tetrahedra hold it. What is left: a hanging
+   vertex may sink into its coarse element (the finer neighbours then overlap the
+   coarse element's inside) with only the elastic forces and this far floor against
+   it; coarse elements are inside the body, so the surface does not show it.
+3. *Surface self-contact* (:func:`resolve_self_contact_3d`): a surface vertex ``p``
+   closer than ``thickness`` to a surface triangle, on its outward side, is pushed
+   apart from the triangle's closest point ``u a + s b + w c`` (barycentric weights,
+   Ericson's closest point as the manipulator uses:
+   :func:`~gradelastic_env.sim.contact._closest_on_triangle`) along their line:
+   ``Δp = w_p λ n``, ``Δa = -w_a u λ n`` (and ``b``, ``c`` alike), ``λ = depth / (w_p +
+   u² w_a + s² w_b + w² w_c)``; their approaching normal velocity is removed
+   (inelastic, frictionless) and their angular momentum restored. A vertex behind the
+   triangle is on the material's side and is left alone. The pairs come from a Verlet
+   list (:func:`list_candidates_3d`): every surface vertex–triangle pair within
+   ``margin``, found per triangle by a sweep over the surface vertices sorted along
+   the axis the triangle's normal is most across (the surface crosses that slab along
+   a curve, instead of lying in it; insertion sorts, as the order barely changes
+   between lists), except pairs closer than ``exclude`` at rest: the triangles of the
+   surface quads around the vertex (at rest 0, or ``1/√2`` voxels for the far
+   triangle of a quad the vertex is a corner of; every other pair is at least a voxel
+   apart), and the separate vertices that voxels touching only at an edge or a corner
+   put at one place. The list is renewed when a surface vertex has moved (relative
+   to their mean) by more than ``(margin - thickness) / 2``
+   (:func:`surface_drift_3d`), as in 2D.
+
+As in 2D, nothing here acts while the body is tangled (``status[3]``), and
+:func:`body_is_sound_3d` (every fan and opposite-face tetrahedron on or above its
+floor) is part of what the tangled logic checks
+(:mod:`~gradelastic_env.sim.tangled`).
+
+Cost when nothing is near: the element pass's gate skips every element below
+``STRAIN_GATE`` of RMS strain, and a list at rest is empty (every pair outside
+``exclude`` is at least a voxel apart, beyond the margin): a sub-step pays a test
+per element and the drift of the surface vertices.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import contact as _contact_module
+from . import self_contact as _self_contact_module
+from .contact import _closest_on_triangle
+from .faces import element_faces
+from .mesh import Mesh
+from .numba_cache import tie_cache_to_callees
+from .self_contact import _FAN_MIN_SHARE, _SLACK, ORIENTATION_FLOOR, _sort_axis
+
+__all__ = [
+    "body_is_sound_3d",
+    "closest_point",
+    "element_floors_met_3d",
+    "keep_elements_unfolded_3d",
+    "list_candidates_3d",
+    "resolve_self_contact_3d",
+    "self_contact_sweep_3d",
+    "surface_drift_3d",
+    "tetrahedra",
+    "tetrahedron_volume_gradient",
+]
+
+# Elements with more vertices than this get the opposite-face floors (a hexahedron's
+# corners need none: a corner can only pass the far faces by passing the centre, which
+# turns fan tetrahedra over).
+_HEX_CORNERS = 8
+
+
+def tetrahedra(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """The floored tetrahedra of every element of a 3D mesh (see the module
+    docstring): ``(tet_offsets (E+1,), tet_entries (P, 4) int64)``, per element first
+    the fan rows ``(-1, ka, kb, kc)`` (one per boundary triangle of
+    :func:`~gradelastic_env.sim.faces.element_faces`), then, in an element with more
+    than eight vertices, one row ``(kp, ka, kb, kc)`` per vertex with the boundary
+    triangle that the ray from it through the centre leaves the element by (the
+    nearest exit beyond the centre; rows of positive rest volume only). Built once
+    per mesh, in Python."""
+    faces = element_faces(mesh)
+    X = np.asarray(mesh.rest_positions, dtype=np.float64)
+    offsets = np.asarray(mesh.element_offsets, dtype=np.int64)
+    verts = np.asarray(mesh.element_vertices, dtype=np.int64)
+    tri_offsets = faces.element_triangle_offsets
+    rows: list[np.ndarray] = []
+    counts = np.zeros(len(offsets) - 1, dtype=np.int64)
+    for e in range(len(offsets) - 1):
+        lo, hi = int(offsets[e]), int(offsets[e + 1])
+        ring = verts[lo:hi]
+        entry_of = {int(u): lo + k for k, u in enumerate(ring)}
+        tris = faces.triangles[faces.element_triangles[tri_offsets[e]:tri_offsets[e + 1]]]
+        fan = np.array([[-1] + [entry_of[int(u)] for u in t] for t in tris],
+                       dtype=np.int64).reshape(-1, 4)
+        rows.append(fan)
+        counts[e] += len(fan)
+        if hi - lo <= _HEX_CORNERS or len(tris) == 0:
+            continue
+        c = X[ring].mean(axis=0)
+        a, b, cc = X[tris[:, 0]], X[tris[:, 1]], X[tris[:, 2]]
+        e1, e2 = b - a, cc - a
+        for k, p_id in enumerate(ring):
+            p = X[p_id]
+            d = c - p  # the ray p + s d passes the centre at s = 1
+            h = np.cross(d, e2)
+            det = np.einsum("ij,ij->i", e1, h)
+            ok = np.abs(det) > 1e-12 * np.linalg.norm(d) * np.linalg.norm(e1, axis=1) ** 2
+            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+            sv = p - a
+            bu = np.einsum("ij,ij->i", sv, h) * inv
+            qv = np.cross(sv, e1)
+            bv = np.einsum("j,ij->i", d, qv) * inv
+            s = np.einsum("ij,ij->i", e2, qv) * inv
+            tol = 1e-9
+            hit = (ok & (s > 1.0 + tol) & (bu >= -tol) & (bv >= -tol) & (bu + bv <= 1.0 + tol)
+                   & np.all(tris != p_id, axis=1))
+            if not hit.any():
+                continue
+            j = int(np.flatnonzero(hit)[np.argmin(s[hit])])
+            vol = np.dot(a[j] - p, np.cross(b[j] - p, cc[j] - p)) / 6.0
+            if vol > 0.0:
+                rows.append(np.array([[lo + k] + [entry_of[int(u)] for u in tris[j]]],
+                                     dtype=np.int64))
+                counts[e] += 1
+    tet_offsets = np.zeros(len(offsets), dtype=np.int64)
+    np.cumsum(counts, out=tet_offsets[1:])
+    entries = (np.concatenate(rows) if rows else np.zeros((0, 4), dtype=np.int64))
+    return tet_offsets, np.ascontiguousarray(entries, dtype=np.int64)
+
+
+# --- geometry -------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _det3(ax, ay, az, bx, by, bz, cx, cy, cz):
+    """``a · (b × c)``."""
+    return ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+
+
+@njit(cache=True)
+def tetrahedron_volume_gradient(ox, oy, oz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """``(volume, gax, gay, gaz, gbx, gby, gbz, gcx, gcy, gcz)`` of the tetrahedron with
+    apex ``o`` and triangle ``a b c``: its signed volume ``det(a - o, b - o, c - o) / 6``
+    and its gradient at ``a, b, c`` (``g_a = (b - o) × (c - o) / 6`` and cyclic; at the
+    apex ``-(g_a + g_b + g_c)``). The gradient of a translation- and rotation-invariant
+    volume sums to zero and has no moment: what keeps momentum and angular momentum."""
+    ux, uy, uz = ax - ox, ay - oy, az - oz
+    vx, vy, vz = bx - ox, by - oy, bz - oz
+    wx, wy, wz = cx - ox, cy - oy, cz - oz
+    vol = _det3(ux, uy, uz, vx, vy, vz, wx, wy, wz) / 6.0
+    gax, gay, gaz = _cross6(vx, vy, vz, wx, wy, wz)
+    gbx, gby, gbz = _cross6(wx, wy, wz, ux, uy, uz)
+    gcx, gcy, gcz = _cross6(ux, uy, uz, vx, vy, vz)
+    return vol, gax, gay, gaz, gbx, gby, gbz, gcx, gcy, gcz
+
+
+@njit(cache=True)
+def _cross6(ux, uy, uz, vx, vy, vz):
+    """``(u × v) / 6``."""
+    return ((uy * vz - uz * vy) / 6.0, (uz * vx - ux * vz) / 6.0, (ux * vy - uy * vx) / 6.0)
+
+
+@njit(cache=True)
+def closest_point(x, p, a, b, c):
+    """``(distance, u, s, w, dx, dy, dz)`` from vertex ``p`` to the triangle of vertices
+    ``a b c`` (rows of ``x``): the closest point is ``u a + s b + w c`` and ``d = p -
+    closest``."""
+    u, s, w = _closest_on_triangle(x[p, 0], x[p, 1], x[p, 2], x[a, 0], x[a, 1], x[a, 2],
+                                   x[b, 0], x[b, 1], x[b, 2], x[c, 0], x[c, 1], x[c, 2])
+    dx = x[p, 0] - (u * x[a, 0] + s * x[b, 0] + w * x[c, 0])
+    dy = x[p, 1] - (u * x[a, 1] + s * x[b, 1] + w * x[c, 1])
+    dz = x[p, 2] - (u * x[a, 2] + s * x[b, 2] + w * x[c, 2])
+    return math.sqrt(dx * dx + dy * dy + dz * dz), u, s, w, dx, dy, dz
+
+
+@njit(cache=True)
+def _centre(x, element_vertices, lo, hi):
+    n = hi - lo
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for k in range(lo, hi):
+        u = element_vertices[k]
+        cx += x[u, 0]
+        cy += x[u, 1]
+        cz += x[u, 2]
+    return cx / n, cy / n, cz / n
+
+
+@njit(cache=True)
+def _rest_volume(q, k0, ka, kb, kc):
+    """Rest volume of a row from the rest offsets (the centre is their origin)."""
+    ox = 0.0
+    oy = 0.0
+    oz = 0.0
+    if k0 >= 0:
+        ox = q[k0, 0]
+        oy = q[k0, 1]
+        oz = q[k0, 2]
+    return _det3(q[ka, 0] - ox, q[ka, 1] - oy, q[ka, 2] - oz, q[kb, 0] - ox, q[kb, 1] - oy,
+                 q[kb, 2] - oz, q[kc, 0] - ox, q[kc, 1] - oy, q[kc, 2] - oz) / 6.0
+
+
+@njit(cache=True)
+def _element_rest_volume(q, tet_entries, t0, t1):
+    """The element's rest volume: the sum of its fan rows (the divergence theorem)."""
+    vol = 0.0
+    for r in range(t0, t1):
+        if tet_entries[r, 0] < 0:
+            vol += _rest_volume(q, -1, tet_entries[r, 1], tet_entries[r, 2], tet_entries[r, 3])
+    return vol
+
+
+@njit(cache=True)
+def _floor(q, tet_entries, r, element_volume):
+    """Floor of row ``r``: ``ORIENTATION_FLOOR`` of its rest volume (from the current
+    rest offsets), or ``-inf`` when it holds less than ``_FAN_MIN_SHARE`` of the
+    element's."""
+    v0 = _rest_volume(q, tet_entries[r, 0], tet_entries[r, 1], tet_entries[r, 2],
+                      tet_entries[r, 3])
+    if not v0 > _FAN_MIN_SHARE * element_volume:
+        return -np.inf
+    return ORIENTATION_FLOOR * v0
+
+
+@njit(cache=True)
+def _volume_now(x, element_vertices, tet_entries, r, cx, cy, cz):
+    """Current signed volume of row ``r`` (``c`` the element's centre)."""
+    k0 = tet_entries[r, 0]
+    ox = cx
+    oy = cy
+    oz = cz
+    if k0 >= 0:
+        p = element_vertices[k0]
+        ox = x[p, 0]
+        oy = x[p, 1]
+        oz = x[p, 2]
+    a = element_vertices[tet_entries[r, 1]]
+    b = element_vertices[tet_entries[r, 2]]
+    c = element_vertices[tet_entries[r, 3]]
+    return _det3(x[a, 0] - ox, x[a, 1] - oy, x[a, 2] - oz, x[b, 0] - ox, x[b, 1] - oy,
+                 x[b, 2] - oz, x[c, 0] - ox, x[c, 1] - oy, x[c, 2] - oz) / 6.0
+
+
+@njit(cache=True)
+def element_floors_met_3d(x, element_vertices, q, lo, hi, tet_offsets, tet_entries, e):
+    """Whether every fan and opposite-face tetrahedron of element ``e`` (entries
+    ``lo:hi``) is on or above its floor (the 3D ``_element_floors_met``)."""
+    t0 = tet_offsets[e]
+    t1 = tet_offsets[e + 1]
+    if t0 == t1:
+        return True
+    volume = _element_rest_volume(q, tet_entries, t0, t1)
+    cx, cy, cz = _centre(x, element_vertices, lo, hi)
+    for r in range(t0, t1):
+        floor = _floor(q, tet_entries, r, volume)
+        if floor == -np.inf:
+            continue
+        if _volume_now(x, element_vertices, tet_entries, r, cx, cy, cz) < (1.0 - _SLACK) * floor:
+            return False
+    return True
+
+
+@njit(cache=True)
+def body_is_sound_3d(x, element_offsets, element_vertices, q, tet_offsets, tet_entries):
+    """Whether every fan and opposite-face tetrahedron is on or above its floor."""
+    for e in range(element_offsets.shape[0] - 1):
+        if not element_floors_met_3d(x, element_vertices, q, element_offsets[e],
+                                     element_offsets[e + 1], tet_offsets, tet_entries, e):
+            return False
+    return True
+
+
+# --- momentum ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _restore_spin_3d(x, v, inv_mass, group, tx, ty, tz):
+    """Give the vertices ``group`` (an array of ids, or a tuple) back the angular
+    momentum ``τ = (tx, ty, tz)`` that a position projection added (``Σ m Δx × v``), by
+    the rigid spin ``Δv_i = ω × (x_i - c)`` about their centre of mass ``c`` with
+    ``I ω = -τ`` (``I`` their inertia tensor about ``c``): ``Σ m Δv = 0``,
+    ``Σ m (x - c) × Δv = -τ``, the least ``Σ m |Δv|²`` that does it. Pinned vertices
+    (``inv_mass == 0``) are left alone; a group on one line cannot spin about it, and
+    ``τ`` of a projection along that line has no component about it (the solve is
+    regularised there)."""
+    if tx == 0.0 and ty == 0.0 and tz == 0.0:
+        return
+    mass = 0.0
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for u in group:
+        if inv_mass[u] > 0.0:
+            m = 1.0 / inv_mass[u]
+            mass += m
+            cx += m * x[u, 0]
+            cy += m * x[u, 1]
+            cz += m * x[u, 2]
+    if not mass > 0.0:
+        return
+    cx /= mass
+    cy /= mass
+    cz /= mass
+    sxx = 0.0
+    syy = 0.0
+    szz = 0.0
+    sxy = 0.0
+    sxz = 0.0
+    syz = 0.0
+    for u in group:
+        if inv_mass[u] > 0.0:
+            m = 1.0 / inv_mass[u]
+            rx = x[u, 0] - cx
+            ry = x[u, 1] - cy
+            rz = x[u, 2] - cz
+            sxx += m * rx * rx
+            syy += m * ry * ry
+            szz += m * rz * rz
+            sxy += m * rx * ry
+            sxz += m * rx * rz
+            syz += m * ry * rz
+    trace = sxx + syy + szz
+    if not trace > 0.0:  # all at one point: nothing to spin (nor was anything moved)
+        return
+    # I = tr(S) 1 - S, S the second moment
+    i00 = syy + szz
+    i11 = sxx + szz
+    i22 = sxx + syy
+    i01 = -sxy
+    i02 = -sxz
+    i12 = -syz
+    c00 = i11 * i22 - i12 * i12
+    c01 = i02 * i12 - i01 * i22
+    c02 = i01 * i12 - i02 * i11
+    det = i00 * c00 + i01 * c01 + i02 * c02
+    if not det > 1e-12 * trace * trace * trace:  # collinear: regularise the line's axis
+        eps = 1e-12 * trace
+        i00 += eps
+        i11 += eps
+        i22 += eps
+        c00 = i11 * i22 - i12 * i12
+        c01 = i02 * i12 - i01 * i22
+        c02 = i01 * i12 - i02 * i11
+        det = i00 * c00 + i01 * c01 + i02 * c02
+    c11 = i00 * i22 - i02 * i02
+    c12 = i01 * i02 - i00 * i12
+    c22 = i00 * i11 - i01 * i01
+    wx = -(c00 * tx + c01 * ty + c02 * tz) / det
+    wy = -(c01 * tx + c11 * ty + c12 * tz) / det
+    wz = -(c02 * tx + c12 * ty + c22 * tz) / det
+    for u in group:
+        if inv_mass[u] > 0.0:
+            rx = x[u, 0] - cx
+            ry = x[u, 1] - cy
+            rz = x[u, 2] - cz
+            v[u, 0] += wy * rz - wz * ry
+            v[u, 1] += wz * rx - wx * rz
+            v[u, 2] += wx * ry - wy * rx
+
+
+# --- constraints 1 and 2: the elements' tetrahedra ---------------------------------------
+
+
+@njit(cache=True)
+def _gradient(m, k0, ka, kb, kc, g0x, g0y, g0z, gax, gay, gaz, gbx, gby, gbz, gcx, gcy, gcz,
+              sx, sy, sz):
+    """The row's volume gradient at entry ``m`` of its element: its own corner's (the
+    apex ``k0``, ``ka``, ``kb``, ``kc``) plus the centre's share ``s`` (for a fan row)."""
+    if m == k0:
+        return sx + g0x, sy + g0y, sz + g0z
+    if m == ka:
+        return sx + gax, sy + gay, sz + gaz
+    if m == kb:
+        return sx + gbx, sy + gby, sz + gbz
+    if m == kc:
+        return sx + gcx, sy + gcy, sz + gcz
+    return sx, sy, sz
+
+
+@njit(cache=True)
+def _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, r, floor, now):
+    """Move the element's vertices along the gradient of row ``r``'s volume so that it
+    reaches ``floor`` (mass-weighted), remove its shrinking rate and give back the
+    angular momentum of the move (see the module docstring)."""
+    k0 = tet_entries[r, 0]
+    ka = tet_entries[r, 1]
+    kb = tet_entries[r, 2]
+    kc = tet_entries[r, 3]
+    n = hi - lo
+    if k0 >= 0:
+        p = element_vertices[k0]
+        ox = x[p, 0]
+        oy = x[p, 1]
+        oz = x[p, 2]
+    else:
+        ox, oy, oz = _centre(x, element_vertices, lo, hi)
+    a = element_vertices[ka]
+    b = element_vertices[kb]
+    c = element_vertices[kc]
+    _, gax, gay, gaz, gbx, gby, gbz, gcx, gcy, gcz = tetrahedron_volume_gradient(
+        ox, oy, oz, x[a, 0], x[a, 1], x[a, 2], x[b, 0], x[b, 1], x[b, 2], x[c, 0], x[c, 1],
+        x[c, 2])
+    g0x = -(gax + gbx + gcx)
+    g0y = -(gay + gby + gcy)
+    g0z = -(gaz + gbz + gcz)
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    if k0 < 0:  # the apex is the centre: its gradient spread over every vertex
+        sx = g0x / n
+        sy = g0y / n
+        sz = g0z / n
+    wsum = 0.0
+    rate = 0.0
+    for m in range(lo, hi):
+        u = element_vertices[m]
+        dx, dy, dz = _gradient(m, k0, ka, kb, kc, g0x, g0y, g0z, gax, gay, gaz, gbx, gby, gbz,
+                               gcx, gcy, gcz, sx, sy, sz)
+        wsum += inv_mass[u] * (dx * dx + dy * dy + dz * dz)
+        rate += v[u, 0] * dx + v[u, 1] * dy + v[u, 2] * dz
+    if not wsum > 0.0:
+        return False
+    lam = (floor - now) / wsum
+    mu = -rate / wsum if rate < 0.0 else 0.0
+    tx = 0.0  # Σ m Δx × v / λ = Σ g × v over the vertices that move
+    ty = 0.0
+    tz = 0.0
+    for m in range(lo, hi):
+        u = element_vertices[m]
+        dx, dy, dz = _gradient(m, k0, ka, kb, kc, g0x, g0y, g0z, gax, gay, gaz, gbx, gby, gbz,
+                               gcx, gcy, gcz, sx, sy, sz)
+        w = inv_mass[u]
+        x[u, 0] += w * lam * dx
+        x[u, 1] += w * lam * dy
+        x[u, 2] += w * lam * dz
+        v[u, 0] += w * mu * dx
+        v[u, 1] += w * mu * dy
+        v[u, 2] += w * mu * dz
+        if w > 0.0:
+            tx += dy * v[u, 2] - dz * v[u, 1]
+            ty += dz * v[u, 0] - dx * v[u, 2]
+            tz += dx * v[u, 1] - dy * v[u, 0]
+    _restore_spin_3d(x, v, inv_mass, element_vertices[lo:hi], lam * tx, lam * ty, lam * tz)
+    return True
+
+
+@njit(cache=True)
+def keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices, q,
+                              elem_energy, gate_energy, tet_offsets, tet_entries):
+    """Constraints 1 and 2 of the module docstring: project every fan and
+    opposite-face tetrahedron below its floor back onto it (floors from the current
+    rest offsets ``q``) and remove its shrinking rate; elements whose elastic energy
+    is below ``gate_energy`` are skipped, as in 2D. Returns the number of tetrahedra
+    projected."""
+    projected = 0
+    for e in range(element_offsets.shape[0] - 1):
+        if elem_energy[e] < gate_energy[e]:
+            continue
+        t0 = tet_offsets[e]
+        t1 = tet_offsets[e + 1]
+        if t0 == t1:
+            continue
+        lo = element_offsets[e]
+        hi = element_offsets[e + 1]
+        volume = -1.0  # the element's rest volume, once needed
+        cx, cy, cz = _centre(x, element_vertices, lo, hi)
+        for r in range(t0, t1):
+            now = _volume_now(x, element_vertices, tet_entries, r, cx, cy, cz)
+            v0 = _rest_volume(q, tet_entries[r, 0], tet_entries[r, 1], tet_entries[r, 2],
+                              tet_entries[r, 3])
+            if now >= (1.0 - _SLACK) * ORIENTATION_FLOOR * v0:
+                continue  # (the common case, without the element's volume)
+            if volume < 0.0:
+                volume = _element_rest_volume(q, tet_entries, t0, t1)
+            floor = _floor(q, tet_entries, r, volume)
+            if floor == -np.inf or now >= (1.0 - _SLACK) * floor:
+                continue
+            if _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, r,
+                                    floor, now):
+                projected += 1
+                cx, cy, cz = _centre(x, element_vertices, lo, hi)  # it moved with them
+    return projected
+
+
+# --- constraint 3: surface self-contact ---------------------------------------------------
+
+
+@njit(cache=True)
+def list_candidates_3d(x, rest, surface_tris, surface_vertices, order, keys, reference, margin,
+                       exclude, candidates):
+    """List the ``(vertex, triangle)`` pairs within ``margin`` (see the module
+    docstring); remember the surface positions in ``reference``. ``order, keys (S, 3)``:
+    the surface vertices sorted along each axis; each triangle sweeps the slab across
+    the axis its normal is most across (smallest normal component). Returns ``(count,
+    complete)``: ``complete`` is False when ``candidates`` was too small for all."""
+    n_s = surface_vertices.shape[0]
+    for i in range(n_s):
+        for k in range(3):
+            reference[i, k] = x[surface_vertices[i], k]
+    for k in range(3):
+        _sort_axis(x, surface_vertices, order, keys, k)
+    cap = candidates.shape[0]
+    count = 0
+    complete = True
+    for f in range(surface_tris.shape[0]):
+        a = surface_tris[f, 0]
+        b = surface_tris[f, 1]
+        c = surface_tris[f, 2]
+        e1x = x[b, 0] - x[a, 0]
+        e1y = x[b, 1] - x[a, 1]
+        e1z = x[b, 2] - x[a, 2]
+        e2x = x[c, 0] - x[a, 0]
+        e2y = x[c, 1] - x[a, 1]
+        e2z = x[c, 2] - x[a, 2]
+        mx = abs(e1y * e2z - e1z * e2y)
+        my = abs(e1z * e2x - e1x * e2z)
+        mz = abs(e1x * e2y - e1y * e2x)
+        axis = 0
+        if my < mx and my <= mz:
+            axis = 1
+        elif mz < mx and mz < my:
+            axis = 2
+        lo = min(x[a, axis], x[b, axis], x[c, axis]) - margin
+        hi = max(x[a, axis], x[b, axis], x[c, axis]) + margin
+        o1 = (axis + 1) % 3
+        o2 = (axis + 2) % 3
+        lo1 = min(x[a, o1], x[b, o1], x[c, o1]) - margin
+        hi1 = max(x[a, o1], x[b, o1], x[c, o1]) + margin
+        lo2 = min(x[a, o2], x[b, o2], x[c, o2]) - margin
+        hi2 = max(x[a, o2], x[b, o2], x[c, o2]) + margin
+        i0 = 0  # first sorted vertex with coordinate >= lo
+        i1 = n_s
+        while i0 < i1:
+            mid = (i0 + i1) // 2
+            if keys[mid, axis] < lo:
+                i0 = mid + 1
+            else:
+                i1 = mid
+        j = i0
+        while j < n_s and keys[j, axis] <= hi:
+            p = surface_vertices[order[j, axis]]
+            j += 1
+            if p == a or p == b or p == c:
+                continue
+            if x[p, o1] < lo1 or x[p, o1] > hi1 or x[p, o2] < lo2 or x[p, o2] > hi2:
+                continue
+            dist, _, _, _, _, _, _ = closest_point(x, p, a, b, c)
+            if not dist < margin:
+                continue
+            rdist, _, _, _, _, _, _ = closest_point(rest, p, a, b, c)
+            if rdist < exclude:
+                continue
+            if count < cap:
+                candidates[count, 0] = p
+                candidates[count, 1] = f
+                count += 1
+            else:
+                complete = False
+    return count, complete
+
+
+@njit(cache=True)
+def surface_drift_3d(x, surface_vertices, reference):
+    """Largest displacement of a surface vertex since ``reference``, relative to the
+    mean displacement."""
+    n_s = surface_vertices.shape[0]
+    if n_s == 0:
+        return 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(n_s):
+        u = surface_vertices[i]
+        mx += x[u, 0] - reference[i, 0]
+        my += x[u, 1] - reference[i, 1]
+        mz += x[u, 2] - reference[i, 2]
+    mx /= n_s
+    my /= n_s
+    mz /= n_s
+    worst = 0.0
+    for i in range(n_s):
+        u = surface_vertices[i]
+        dx = x[u, 0] - reference[i, 0] - mx
+        dy = x[u, 1] - reference[i, 1] - my
+        dz = x[u, 2] - reference[i, 2] - mz
+        worst = max(worst, dx * dx + dy * dy + dz * dz)
+    return math.sqrt(worst)
+
+
+@njit(cache=True)
+def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thickness):
+    """Resolve the listed pairs closer than ``thickness`` (in list order, in place).
+    Returns the number of pairs in contact."""
+    contacts = 0
+    for k in range(count):
+        p = candidates[k, 0]
+        f = candidates[k, 1]
+        a = surface_tris[f, 0]
+        b = surface_tris[f, 1]
+        c = surface_tris[f, 2]
+        dist, u, s, w, dx, dy, dz = closest_point(x, p, a, b, c)
+        if not dist < thickness:
+            continue
+        e1x = x[b, 0] - x[a, 0]
+        e1y = x[b, 1] - x[a, 1]
+        e1z = x[b, 2] - x[a, 2]
+        e2x = x[c, 0] - x[a, 0]
+        e2y = x[c, 1] - x[a, 1]
+        e2z = x[c, 2] - x[a, 2]
+        mx = e1y * e2z - e1z * e2y
+        my = e1z * e2x - e1x * e2z
+        mz = e1x * e2y - e1y * e2x
+        if dist > 1e-12 * thickness:
+            if not (dx * mx + dy * my + dz * mz) > 0.0:  # behind: the material's side
+                continue
+            nx = dx / dist
+            ny = dy / dist
+            nz = dz / dist
+        else:  # on the triangle: out along its normal
+            lm = math.sqrt(mx * mx + my * my + mz * mz)
+            if not lm > 0.0:
+                continue
+            nx = mx / lm
+            ny = my / lm
+            nz = mz / lm
+        wp = inv_mass[p]
+        wa = inv_mass[a] * u
+        wb = inv_mass[b] * s
+        wc = inv_mass[c] * w
+        wsum = wp + wa * u + wb * s + wc * w
+        if not wsum > 0.0:
+            continue
+        contacts += 1
+        lam = (thickness - dist) / wsum
+        x[p, 0] += wp * lam * nx
+        x[p, 1] += wp * lam * ny
+        x[p, 2] += wp * lam * nz
+        x[a, 0] -= wa * lam * nx
+        x[a, 1] -= wa * lam * ny
+        x[a, 2] -= wa * lam * nz
+        x[b, 0] -= wb * lam * nx
+        x[b, 1] -= wb * lam * ny
+        x[b, 2] -= wb * lam * nz
+        x[c, 0] -= wc * lam * nx
+        x[c, 1] -= wc * lam * ny
+        x[c, 2] -= wc * lam * nz
+        vn = 0.0
+        for i in range(3):
+            rel = v[p, i] - u * v[a, i] - s * v[b, i] - w * v[c, i]
+            vn += rel * (nx if i == 0 else (ny if i == 1 else nz))
+        if vn < 0.0:
+            j = -vn / wsum
+            v[p, 0] += wp * j * nx
+            v[p, 1] += wp * j * ny
+            v[p, 2] += wp * j * nz
+            v[a, 0] -= wa * j * nx
+            v[a, 1] -= wa * j * ny
+            v[a, 2] -= wa * j * nz
+            v[b, 0] -= wb * j * nx
+            v[b, 1] -= wb * j * ny
+            v[b, 2] -= wb * j * nz
+            v[c, 0] -= wc * j * nx
+            v[c, 1] -= wc * j * ny
+            v[c, 2] -= wc * j * nz
+        # the angular momentum the move took: Σ m Δx × v with m Δx = λ n, -u λ n, -s λ n,
+        # -w λ n (a pinned vertex, inv_mass 0, is not moved)
+        sx = 0.0  # Σ (signed share) v over the moved vertices; τ = λ n × sv
+        sy = 0.0
+        sz = 0.0
+        if wp > 0.0:
+            sx += v[p, 0]
+            sy += v[p, 1]
+            sz += v[p, 2]
+        if wa > 0.0:
+            sx -= u * v[a, 0]
+            sy -= u * v[a, 1]
+            sz -= u * v[a, 2]
+        if wb > 0.0:
+            sx -= s * v[b, 0]
+            sy -= s * v[b, 1]
+            sz -= s * v[b, 2]
+        if wc > 0.0:
+            sx -= w * v[c, 0]
+            sy -= w * v[c, 1]
+            sz -= w * v[c, 2]
+        _restore_spin_3d(x, v, inv_mass, (p, a, b, c), lam * (ny * sz - nz * sy),
+                         lam * (nz * sx - nx * sz), lam * (nx * sy - ny * sx))
+    return contacts
+
+
+@njit(cache=True)
+def self_contact_sweep_3d(x, v, inv_mass, element_offsets, element_vertices, q, elem_energy,
+                          gate_energy, tet_offsets, tet_entries, rest, surface_tris,
+                          surface_vertices, order, keys, reference, candidates, status,
+                          thickness, margin, exclude):
+    """One sweep over the three constraints (the 3D
+    :func:`~gradelastic_env.sim.self_contact.self_contact_sweep`, with the same
+    arguments and ``status = [valid, count, overflows, tangled]``). Returns the number
+    of tetrahedra and surface pairs projected."""
+    if status[3] != 0:
+        return 0
+    projected = keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices,
+                                          q, elem_energy, gate_energy, tet_offsets,
+                                          tet_entries)
+    if (status[0] == 0
+            or 2.0 * surface_drift_3d(x, surface_vertices, reference) > margin - thickness):
+        count, complete = list_candidates_3d(x, rest, surface_tris, surface_vertices, order,
+                                             keys, reference, margin, exclude, candidates)
+        status[0] = 1
+        status[1] = count
+        if not complete:
+            status[2] += 1
+    projected += resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, status[1],
+                                         thickness)
+    return projected
+
+
+# Kernels here call the contact module's closest point and the 2D module's sort.
+for _kernel in (closest_point, list_candidates_3d, resolve_self_contact_3d,
+                self_contact_sweep_3d):
+    tie_cache_to_callees(_kernel, _contact_module, _self_contact_module)
