@@ -26,9 +26,9 @@ Array layout (``V`` vertices, ``S`` surface vertices, ``T`` surface triangles,
 * ``surface_tris (T, 3) int64`` — counter-clockwise seen from outside
   (:func:`~gradelastic_env.sim.contact.surface_triangles`: outward normal
   ``(b - a) x (c - a)``);
-* ``surface_vertices (S,) int64``; ``order (S, 3) int64``, ``keys (S, 3)``,
-  ``reference (S, 3)`` — the broad phase's workspaces (the surface vertices sorted
-  along each axis; their positions when the candidates were listed);
+* ``surface_vertices (S,) int64``; ``order (S, 1) int64``, ``keys (S, 1)``,
+  ``reference (S, 3)`` — the broad phase's workspaces (the surface vertices sorted by
+  grid cell, the cells' indices; their positions when the candidates were listed);
 * ``candidates (C, 2) int64`` — ``(vertex, triangle)`` pairs tested each sub-step.
 
 Momentum and angular momentum are kept as in 2D: a constraint's gradient sums to
@@ -72,10 +72,11 @@ inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it)
    (inelastic, frictionless) and their angular momentum restored. A vertex behind the
    triangle is on the material's side and is left alone. The pairs come from a Verlet
    list (:func:`list_candidates_3d`): every surface vertex–triangle pair within
-   ``margin``, found per triangle by a sweep over the surface vertices sorted along
-   the axis the triangle's normal is most across (the surface crosses that slab along
-   a curve, instead of lying in it; insertion sorts, as the order barely changes
-   between lists), except pairs closer than ``exclude`` at rest: the triangles of the
+   ``margin``, found per surface quad in a uniform grid of the surface vertices (cells
+   ``margin`` wide, the vertices sorted by cell with an insertion sort, as the
+   order barely changes between lists: a triangle meets a few vertices besides its
+   own, where a sweep along one axis, as in 2D, meets the whole slab of the surface
+   it lies in), except pairs closer than ``exclude`` at rest: the triangles of the
    surface quads around the vertex (at rest 0, or ``1/√2`` voxels for the far
    triangle of a quad the vertex is a corner of; every other pair is at least a voxel
    apart), and the separate vertices that voxels touching only at an edge or a corner
@@ -107,9 +108,11 @@ from .contact import _closest_on_triangle
 from .faces import element_faces
 from .mesh import Mesh
 from .numba_cache import tie_cache_to_callees
-from .self_contact import _FAN_MIN_SHARE, _SLACK, ORIENTATION_FLOOR, _sort_axis
+from .self_contact import _FAN_MIN_SHARE, _SLACK, ORIENTATION_FLOOR
 
 __all__ = [
+    "CONSTRAINT_PASSES_3D",
+    "ELEMENT_PASSES",
     "body_is_sound_3d",
     "closest_point",
     "element_floors_met_3d",
@@ -122,6 +125,12 @@ __all__ = [
     "tetrahedron_volume_gradient",
 ]
 
+#: Most sweeps over the three constraints per sub-step (2D: CONSTRAINT_PASSES).
+CONSTRAINT_PASSES_3D = 16
+#: Most sweeps over one element's tetrahedra per call: an element's fan tetrahedra
+#: share its centre, so one projection moves every other's volume; they settle far
+#: faster element by element than in sweeps over the whole body.
+ELEMENT_PASSES = 8
 # Elements with more vertices than this get the opposite-face floors (a hexahedron's
 # corners need none: a corner can only pass the far faces by passing the centre, which
 # turns fan tetrahedra over).
@@ -524,21 +533,26 @@ def keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices,
         hi = element_offsets[e + 1]
         volume = -1.0  # the element's rest volume, once needed
         cx, cy, cz = _centre(x, element_vertices, lo, hi)
-        for r in range(t0, t1):
-            now = _volume_now(x, element_vertices, tet_entries, r, cx, cy, cz)
-            v0 = _rest_volume(q, tet_entries[r, 0], tet_entries[r, 1], tet_entries[r, 2],
-                              tet_entries[r, 3])
-            if now >= (1.0 - _SLACK) * ORIENTATION_FLOOR * v0:
-                continue  # (the common case, without the element's volume)
-            if volume < 0.0:
-                volume = _element_rest_volume(q, tet_entries, t0, t1)
-            floor = _floor(q, tet_entries, r, volume)
-            if floor == -np.inf or now >= (1.0 - _SLACK) * floor:
-                continue
-            if _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, r,
-                                    floor, now):
-                projected += 1
-                cx, cy, cz = _centre(x, element_vertices, lo, hi)  # it moved with them
+        for _ in range(ELEMENT_PASSES):
+            here = 0
+            for r in range(t0, t1):
+                now = _volume_now(x, element_vertices, tet_entries, r, cx, cy, cz)
+                v0 = _rest_volume(q, tet_entries[r, 0], tet_entries[r, 1], tet_entries[r, 2],
+                                  tet_entries[r, 3])
+                if now >= (1.0 - _SLACK) * ORIENTATION_FLOOR * v0:
+                    continue  # (the common case, without the element's volume)
+                if volume < 0.0:
+                    volume = _element_rest_volume(q, tet_entries, t0, t1)
+                floor = _floor(q, tet_entries, r, volume)
+                if floor == -np.inf or now >= (1.0 - _SLACK) * floor:
+                    continue
+                if _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries,
+                                        r, floor, now):
+                    here += 1
+                    cx, cy, cz = _centre(x, element_vertices, lo, hi)  # it moved with them
+            projected += here
+            if here == 0:
+                break
     return projected
 
 
@@ -546,76 +560,132 @@ def keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices,
 
 
 @njit(cache=True)
+def _cell(x, u, x0, y0, z0, g, nx, ny, nz):
+    """Grid cell ``(ix, iy, iz)`` of vertex ``u`` (clamped to the grid)."""
+    ix = min(max(int((x[u, 0] - x0) / g), 0), nx - 1)
+    iy = min(max(int((x[u, 1] - y0) / g), 0), ny - 1)
+    iz = min(max(int((x[u, 2] - z0) / g), 0), nz - 1)
+    return ix, iy, iz
+
+
+@njit(cache=True)
 def list_candidates_3d(x, rest, surface_tris, surface_vertices, order, keys, reference, margin,
                        exclude, candidates):
     """List the ``(vertex, triangle)`` pairs within ``margin`` (see the module
-    docstring); remember the surface positions in ``reference``. ``order, keys (S, 3)``:
-    the surface vertices sorted along each axis; each triangle sweeps the slab across
-    the axis its normal is most across (smallest normal component). Returns ``(count,
-    complete)``: ``complete`` is False when ``candidates`` was too small for all."""
+    docstring); remember the surface positions in ``reference``. The broad phase is a
+    uniform grid of cells ``margin`` wide over the surface's bounding box:
+    ``order (S, 1)`` holds the surface vertices sorted by cell (``keys (S, 1)``, the
+    cell's index ``ix + nx (iy + ny iz)``; an insertion sort, as the order barely
+    changes between lists), and each surface quad (triangles ``2f, 2f + 1``) looks up
+    the rows of cells its box (widened by ``margin``) covers by bisection. Returns ``(count, complete)``:
+    ``complete`` is False when ``candidates`` was too small for all of them."""
     n_s = surface_vertices.shape[0]
-    for i in range(n_s):
-        for k in range(3):
-            reference[i, k] = x[surface_vertices[i], k]
-    for k in range(3):
-        _sort_axis(x, surface_vertices, order, keys, k)
     cap = candidates.shape[0]
+    if n_s == 0:
+        return 0, True
+    x0 = np.inf
+    y0 = np.inf
+    z0 = np.inf
+    x1 = -np.inf
+    y1 = -np.inf
+    z1 = -np.inf
+    for i in range(n_s):
+        u = surface_vertices[i]
+        reference[i, 0] = x[u, 0]
+        reference[i, 1] = x[u, 1]
+        reference[i, 2] = x[u, 2]
+        x0 = min(x0, x[u, 0])
+        y0 = min(y0, x[u, 1])
+        z0 = min(z0, x[u, 2])
+        x1 = max(x1, x[u, 0])
+        y1 = max(y1, x[u, 1])
+        z1 = max(z1, x[u, 2])
+    g = margin
+    nx = int((x1 - x0) / g) + 1
+    ny = int((y1 - y0) / g) + 1
+    nz = int((z1 - z0) / g) + 1
+    for i in range(n_s):
+        ix, iy, iz = _cell(x, surface_vertices[order[i, 0]], x0, y0, z0, g, nx, ny, nz)
+        keys[i, 0] = ix + nx * (iy + ny * iz)
+    for i in range(1, n_s):  # insertion sort by cell
+        key = keys[i, 0]
+        o = order[i, 0]
+        j = i - 1
+        while j >= 0 and keys[j, 0] > key:
+            keys[j + 1, 0] = keys[j, 0]
+            order[j + 1, 0] = order[j, 0]
+            j -= 1
+        keys[j + 1, 0] = key
+        order[j + 1, 0] = o
     count = 0
     complete = True
-    for f in range(surface_tris.shape[0]):
-        a = surface_tris[f, 0]
-        b = surface_tris[f, 1]
-        c = surface_tris[f, 2]
-        e1x = x[b, 0] - x[a, 0]
-        e1y = x[b, 1] - x[a, 1]
-        e1z = x[b, 2] - x[a, 2]
-        e2x = x[c, 0] - x[a, 0]
-        e2y = x[c, 1] - x[a, 1]
-        e2z = x[c, 2] - x[a, 2]
-        mx = abs(e1y * e2z - e1z * e2y)
-        my = abs(e1z * e2x - e1x * e2z)
-        mz = abs(e1x * e2y - e1y * e2x)
-        axis = 0
-        if my < mx and my <= mz:
-            axis = 1
-        elif mz < mx and mz < my:
-            axis = 2
-        lo = min(x[a, axis], x[b, axis], x[c, axis]) - margin
-        hi = max(x[a, axis], x[b, axis], x[c, axis]) + margin
-        o1 = (axis + 1) % 3
-        o2 = (axis + 2) % 3
-        lo1 = min(x[a, o1], x[b, o1], x[c, o1]) - margin
-        hi1 = max(x[a, o1], x[b, o1], x[c, o1]) + margin
-        lo2 = min(x[a, o2], x[b, o2], x[c, o2]) - margin
-        hi2 = max(x[a, o2], x[b, o2], x[c, o2]) + margin
-        i0 = 0  # first sorted vertex with coordinate >= lo
-        i1 = n_s
-        while i0 < i1:
-            mid = (i0 + i1) // 2
-            if keys[mid, axis] < lo:
-                i0 = mid + 1
-            else:
-                i1 = mid
-        j = i0
-        while j < n_s and keys[j, axis] <= hi:
-            p = surface_vertices[order[j, axis]]
-            j += 1
-            if p == a or p == b or p == c:
-                continue
-            if x[p, o1] < lo1 or x[p, o1] > hi1 or x[p, o2] < lo2 or x[p, o2] > hi2:
-                continue
-            dist, _, _, _, _, _, _ = closest_point(x, p, a, b, c)
-            if not dist < margin:
-                continue
-            rdist, _, _, _, _, _, _ = closest_point(rest, p, a, b, c)
-            if rdist < exclude:
-                continue
-            if count < cap:
-                candidates[count, 0] = p
-                candidates[count, 1] = f
-                count += 1
-            else:
-                complete = False
+    n_t = surface_tris.shape[0]
+    for f0 in range(0, n_t, 2):  # a quad's two triangles (rows 2f, 2f + 1) share a box
+        f1 = min(f0 + 2, n_t)
+        lox = np.inf
+        loy = np.inf
+        loz = np.inf
+        hix = -np.inf
+        hiy = -np.inf
+        hiz = -np.inf
+        for f in range(f0, f1):
+            for k in range(3):
+                u = surface_tris[f, k]
+                lox = min(lox, x[u, 0])
+                loy = min(loy, x[u, 1])
+                loz = min(loz, x[u, 2])
+                hix = max(hix, x[u, 0])
+                hiy = max(hiy, x[u, 1])
+                hiz = max(hiz, x[u, 2])
+        lox -= margin
+        loy -= margin
+        loz -= margin
+        hix += margin
+        hiy += margin
+        hiz += margin
+        ix0 = min(max(int((lox - x0) / g), 0), nx - 1)
+        ix1 = min(max(int((hix - x0) / g), 0), nx - 1)
+        iy0 = min(max(int((loy - y0) / g), 0), ny - 1)
+        iy1 = min(max(int((hiy - y0) / g), 0), ny - 1)
+        iz0 = min(max(int((loz - z0) / g), 0), nz - 1)
+        iz1 = min(max(int((hiz - z0) / g), 0), nz - 1)
+        for iz in range(iz0, iz1 + 1):
+            for iy in range(iy0, iy1 + 1):
+                first = ix0 + nx * (iy + ny * iz)
+                last = ix1 + nx * (iy + ny * iz)
+                i0 = 0  # first sorted vertex in a cell >= first
+                i1 = n_s
+                while i0 < i1:
+                    mid = (i0 + i1) // 2
+                    if keys[mid, 0] < first:
+                        i0 = mid + 1
+                    else:
+                        i1 = mid
+                j = i0
+                while j < n_s and keys[j, 0] <= last:
+                    p = surface_vertices[order[j, 0]]
+                    j += 1
+                    if (x[p, 0] < lox or x[p, 0] > hix or x[p, 1] < loy or x[p, 1] > hiy
+                            or x[p, 2] < loz or x[p, 2] > hiz):
+                        continue
+                    for f in range(f0, f1):
+                        a = surface_tris[f, 0]
+                        b = surface_tris[f, 1]
+                        c = surface_tris[f, 2]
+                        if p == a or p == b or p == c:
+                            continue
+                        dist, _, _, _, _, _, _ = closest_point(x, p, a, b, c)
+                        if not dist < margin:
+                            continue
+                        rdist, _, _, _, _, _, _ = closest_point(rest, p, a, b, c)
+                        if rdist < exclude:
+                            continue
+                        if count < cap:
+                            candidates[count, 0] = p
+                            candidates[count, 1] = f
+                            count += 1
+                        else:
+                            complete = False
     return count, complete
 
 
@@ -775,7 +845,7 @@ def self_contact_sweep_3d(x, v, inv_mass, element_offsets, element_vertices, q, 
     return projected
 
 
-# Kernels here call the contact module's closest point and the 2D module's sort.
+# Kernels here call the contact module's closest point (and the 2D module's constants).
 for _kernel in (closest_point, list_candidates_3d, resolve_self_contact_3d,
                 self_contact_sweep_3d):
     tie_cache_to_callees(_kernel, _contact_module, _self_contact_module)

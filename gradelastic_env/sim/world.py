@@ -319,10 +319,11 @@ class World(WorldBase):
         center[:] = self._center  # checked by the surroundings
         self._center, self._mvel = center, mvel
         self._near = new("near", self._surface.shape, np.int64)  # sides within reach
-        n_s = len(self._sc_verts)  # the broad phase: the surface sorted along each axis
-        self._sc_order = new("sc_order", (n_s, d), np.int64)
+        # the broad phase: the surface sorted along each axis (2D), by grid cell (3D)
+        n_s, sorts = len(self._sc_verts), 2 if d == 2 else 1
+        self._sc_order = new("sc_order", (n_s, sorts), np.int64)
         self._sc_order[:] = np.arange(n_s, dtype=np.int64)[:, None]
-        self._sc_keys = new("sc_keys", (n_s, d))
+        self._sc_keys = new("sc_keys", (n_s, sorts))
         self._sc_ref = new("sc_ref", (n_s, d))
         self._sc_cand = new("sc_cand", (4 * n_s + 16, 2), np.int64)
         self._sc_status = new("sc_status", (4,), np.int64)  # valid, count, overflows, tangled
