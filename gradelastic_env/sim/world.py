@@ -96,6 +96,10 @@ SELF_CONTACT_THICKNESS = 0.3
 SELF_CONTACT_MARGIN = 0.8
 SELF_CONTACT_EXCLUDE = 0.5
 SELF_CONTACT_EXCLUDE_3D = 0.75
+# In 3D with self-contact no vertex moves more than this (voxels) in one sub-step
+# (the travel bound, else half a voxel): two parts closing at twice it cannot pass
+# the thickness between one sub-step and the next. (2D keeps the half voxel.)
+SELF_CONTACT_TRAVEL_3D = 0.4 * SELF_CONTACT_THICKNESS
 
 # The status array of the self-contact kernels: list valid, candidate count,
 # overflows, tangled (the flag of gradelastic_env.sim.tangled rides along).
@@ -207,6 +211,10 @@ class World(WorldBase):
         self.dt_max = stable_dt(self._omega, gamma, self.safety_factor, self.manipulator,
                                 mesh.voxel_size)
         self._travel = travel_bound(mesh.voxel_size, self.manipulator)
+        if self.self_contact and self.dim == 3:
+            # two surface vertices closing at twice this in a sub-step stay on each
+            # other's outward side, so the contact catches them (SELF_CONTACT_TRAVEL_3D)
+            self._travel = min(self._travel, SELF_CONTACT_TRAVEL_3D * mesh.voxel_size)
         self._check_substeps(*self.substeps_for(self.control_dt))
 
     def _check_substeps(self, n: int, dt: float) -> None:
