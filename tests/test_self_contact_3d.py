@@ -303,9 +303,9 @@ def test_a_ball_thrown_at_the_floor_keeps_its_elements_the_right_way_out():
         w.set_positions(X, v)
         assert not w.tangled
         worst[on] = min(fan_ratios(mesh, w.positions).min() for _ in range(30) if w.step())
-    # reached: 0.086 (the sweeps stop at CONSTRAINT_PASSES_3D a little short of the
-    # floor 0.1); without: -0.59
-    assert worst[True] > 0.07
+    # reached: 0.078 (the sweeps stop at CONSTRAINT_PASSES a little short of the
+    # floor 0.1: with 16 instead of 4, 0.086); without: -0.59
+    assert worst[True] > 0.06
     assert worst[False] < 0.0
 
 

@@ -3,7 +3,9 @@ to a recording: a refactor that changes a single bit of an observation, a reward
 info number or a vertex position fails here. Recorded before the package was re-laid
 out (issue 11), which kept them bit for bit; re-recorded once after the physics
 changes of issue 12 (self-contact that keeps angular momentum, converged 3D
-rotations, sub-steps that follow the body's speed).
+rotations, sub-steps that follow the body's speed); the 3D world once more when
+3D self-contact became the default (issue 14: the ball's elements keep their
+volume floors and its surface clear of itself).
 
 Re-record (only for an intended change of behaviour, saying so in the commit)::
 

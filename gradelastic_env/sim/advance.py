@@ -64,7 +64,7 @@ from .elastic import (
 )
 from .numba_cache import tie_cache_to_callees
 from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
-from .self_contact_3d import CONSTRAINT_PASSES_3D, self_contact_sweep_3d
+from .self_contact_3d import self_contact_sweep_3d
 from .tangled import SHARED_ROTATION_ITERATIONS, shared_rotations
 
 __all__ = ["advance", "advance_parallel", "advance_batch", "advance_batch_parallel"]
@@ -169,7 +169,7 @@ def _contacts(dt, state, body, manipulator, self_contact, work):
     (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order, keys,
      reference, candidates, status, thickness, margin, exclude) = self_contact
     if on:
-        for _ in range(CONSTRAINT_PASSES if x.shape[1] == 2 else CONSTRAINT_PASSES_3D):
+        for _ in range(CONSTRAINT_PASSES):
             if x.shape[1] == 2:
                 projected = self_contact_sweep(x, v, body[8], body[0], body[1], q, work[1],
                                                gate, pair_offsets, pair_entries, rest, edges,

@@ -111,7 +111,6 @@ from .numba_cache import tie_cache_to_callees
 from .self_contact import _FAN_MIN_SHARE, _SLACK, ORIENTATION_FLOOR
 
 __all__ = [
-    "CONSTRAINT_PASSES_3D",
     "ELEMENT_PASSES",
     "body_is_sound_3d",
     "closest_point",
@@ -125,8 +124,6 @@ __all__ = [
     "tetrahedron_volume_gradient",
 ]
 
-#: Most sweeps over the three constraints per sub-step (2D: CONSTRAINT_PASSES).
-CONSTRAINT_PASSES_3D = 16
 #: Most sweeps over one element's tetrahedra per call: an element's fan tetrahedra
 #: share its centre, so one projection moves every other's volume; they settle far
 #: faster element by element than in sweeps over the whole body.
