@@ -419,3 +419,19 @@ def test_a_candidate_list_that_overflows_is_redone_with_room():
         assert len(w._sc_cand) >= w._sc_status[1] > 4
         results.append(np.array(w.positions))
     np.testing.assert_array_equal(results[0], results[1])
+
+
+def test_surface_drift_ignores_rigid_motion():
+    mesh = ball(8)
+    sv = np.asarray(mesh.surface_vertices, dtype=np.int64)
+    X = np.asarray(mesh.rest_positions)
+    ref = X[sv].copy()
+    c = X.mean(axis=0)
+    t = 0.7  # a turn of 40 degrees about a tilted axis, and a shift
+    axis = np.array([1.0, 2.0, 2.0]) / 3.0
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k
+    x = c + (X - c) @ R.T + np.array([3.0, -1.0, 2.0])
+    assert sc.surface_drift_3d(x, sv, ref) < 1e-7  # reached: 1.4e-9 (the fit's tolerance)
+    x[sv[5]] += (0.0, 0.0, 0.4)  # one vertex moved besides: about that much
+    assert sc.surface_drift_3d(x, sv, ref) == pytest.approx(0.4, rel=0.05)

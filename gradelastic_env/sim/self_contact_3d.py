@@ -80,9 +80,10 @@ inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it)
    surface quads around the vertex (at rest 0, or ``1/√2`` voxels for the far
    triangle of a quad the vertex is a corner of; every other pair is at least a voxel
    apart), and the separate vertices that voxels touching only at an edge or a corner
-   put at one place. The list is renewed when a surface vertex has moved (relative
-   to their mean) by more than ``(margin - thickness) / 2``
-   (:func:`surface_drift_3d`), as in 2D.
+   put at one place. The list is renewed when a surface vertex has moved by more
+   than ``(margin - thickness) / 2`` beyond the rigid motion that best fits the
+   surface to where it was listed (:func:`surface_drift_3d`; 2D subtracts the mean
+   displacement only, so a spinning body renews its list as it turns).
 
 As in 2D, nothing here acts while the body is tangled (``status[3]``), and
 :func:`body_is_sound_3d` (every fan and opposite-face tetrahedron on or above its
@@ -103,8 +104,10 @@ import numpy as np
 from numba import njit
 
 from . import contact as _contact_module
+from . import elastic as _elastic_module
 from . import self_contact as _self_contact_module
 from .contact import _closest_on_triangle
+from .elastic import extract_rotation_3d, quat_to_matrix
 from .faces import element_faces
 from .mesh import Mesh
 from .numba_cache import tie_cache_to_callees
@@ -128,6 +131,9 @@ __all__ = [
 #: share its centre, so one projection moves every other's volume; they settle far
 #: faster element by element than in sweeps over the whole body.
 ELEMENT_PASSES = 8
+# The drift's rotation fit (any rotation gives a valid bound; a better fit renews less).
+_DRIFT_ITERATIONS = 8
+_DRIFT_TOL = 1e-6
 # Elements with more vertices than this get the opposite-face floors (a hexahedron's
 # corners need none: a corner can only pass the far faces by passing the centre, which
 # turns fan tetrahedra over).
@@ -688,28 +694,66 @@ def list_candidates_3d(x, rest, surface_tris, surface_vertices, order, keys, ref
 
 @njit(cache=True)
 def surface_drift_3d(x, surface_vertices, reference):
-    """Largest displacement of a surface vertex since ``reference``, relative to the
-    mean displacement."""
+    """Largest displacement of a surface vertex since ``reference`` that a rigid motion
+    does not explain: ``max_i |x_i - c - R (r_i - c_r)|`` with ``c, c_r`` the means and
+    ``R`` the rotation that best fits the surface to its reference (the polar rotation
+    of their cross-covariance, :func:`~gradelastic_env.sim.elastic.extract_rotation_3d`
+    from the identity). Any rigid motion bounds how far each pair's distance has
+    moved (by twice this), so a spinning or tumbling body keeps its list while its
+    shape does."""
     n_s = surface_vertices.shape[0]
     if n_s == 0:
         return 0.0
-    mx = 0.0
-    my = 0.0
-    mz = 0.0
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
     for i in range(n_s):
         u = surface_vertices[i]
-        mx += x[u, 0] - reference[i, 0]
-        my += x[u, 1] - reference[i, 1]
-        mz += x[u, 2] - reference[i, 2]
-    mx /= n_s
-    my /= n_s
-    mz /= n_s
+        cx += x[u, 0]
+        cy += x[u, 1]
+        cz += x[u, 2]
+        rx += reference[i, 0]
+        ry += reference[i, 1]
+        rz += reference[i, 2]
+    cx /= n_s
+    cy /= n_s
+    cz /= n_s
+    rx /= n_s
+    ry /= n_s
+    rz /= n_s
+    a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+    for i in range(n_s):
+        u = surface_vertices[i]
+        px = x[u, 0] - cx
+        py = x[u, 1] - cy
+        pz = x[u, 2] - cz
+        qx = reference[i, 0] - rx
+        qy = reference[i, 1] - ry
+        qz = reference[i, 2] - rz
+        a00 += px * qx
+        a01 += px * qy
+        a02 += px * qz
+        a10 += py * qx
+        a11 += py * qy
+        a12 += py * qz
+        a20 += pz * qx
+        a21 += pz * qy
+        a22 += pz * qz
+    qw, qi, qj, qk = extract_rotation_3d(a00, a01, a02, a10, a11, a12, a20, a21, a22, 1.0, 0.0,
+                                         0.0, 0.0, _DRIFT_ITERATIONS, _DRIFT_TOL)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(qw, qi, qj, qk)
     worst = 0.0
     for i in range(n_s):
         u = surface_vertices[i]
-        dx = x[u, 0] - reference[i, 0] - mx
-        dy = x[u, 1] - reference[i, 1] - my
-        dz = x[u, 2] - reference[i, 2] - mz
+        qx = reference[i, 0] - rx
+        qy = reference[i, 1] - ry
+        qz = reference[i, 2] - rz
+        dx = x[u, 0] - cx - (r00 * qx + r01 * qy + r02 * qz)
+        dy = x[u, 1] - cy - (r10 * qx + r11 * qy + r12 * qz)
+        dz = x[u, 2] - cz - (r20 * qx + r21 * qy + r22 * qz)
         worst = max(worst, dx * dx + dy * dy + dz * dz)
     return math.sqrt(worst)
 
@@ -842,7 +886,7 @@ def self_contact_sweep_3d(x, v, inv_mass, element_offsets, element_vertices, q, 
     return projected
 
 
-# Kernels here call the contact module's closest point (and the 2D module's constants).
-for _kernel in (closest_point, list_candidates_3d, resolve_self_contact_3d,
+# Kernels here call the contact module's closest point and the elastic module's rotation.
+for _kernel in (closest_point, list_candidates_3d, resolve_self_contact_3d, surface_drift_3d,
                 self_contact_sweep_3d):
-    tie_cache_to_callees(_kernel, _contact_module, _self_contact_module)
+    tie_cache_to_callees(_kernel, _contact_module, _elastic_module, _self_contact_module)

@@ -156,7 +156,9 @@ class World(WorldBase):
             running for minutes. Within a step the count also grows with the body's
             speed, so that no vertex moves more than half of ``min(manipulator
             radius, voxel)`` per sub-step (:data:`~gradelastic_env.sim.stepping.TRAVEL_FRACTION`:
-            a fast body cannot pass through the circle); a body too fast for even
+            a fast body cannot pass through the circle; in 3D with self-contact at most
+            ``SELF_CONTACT_TRAVEL_3D`` voxels, so that two parts of the body cannot pass
+            each other's contact thickness); a body too fast for even
             ``max_substeps`` is a divergence (:class:`SimulationDiverged`, rolled back).
     """
 
@@ -700,7 +702,8 @@ class World(WorldBase):
 
         The step runs at least :meth:`substeps_for` sub-steps, more when the body is
         fast: no vertex may move more than the travel bound (half of
-        ``min(manipulator radius, voxel)``) in one sub-step, planned from the speed at
+        ``min(manipulator radius, voxel)``; 3D with self-contact at most
+        ``SELF_CONTACT_TRAVEL_3D`` voxels) in one sub-step, planned from the speed at
         the start and redone from the start of the step with more sub-steps if a
         vertex got faster during it. Raises ``ValueError`` (nothing changed) if
         ``control_dt`` needs more than ``max_substeps`` by the stability bound, and
