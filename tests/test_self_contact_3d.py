@@ -159,18 +159,20 @@ def test_rest_shape_is_untouched_and_its_candidate_list_empty():
     count, complete = sc.list_candidates_3d(x, x, tris, sv, order, keys, ref, 0.8,
                                             SELF_CONTACT_EXCLUDE_3D, cand)
     assert complete and count == 0
-    # without the exclusion, each vertex meets the far triangle of the quads it is on
+    # without the exclusion only the separate vertices at one place pair up (a quad's
+    # own corners never do: the far triangle of a quad is 1/sqrt(2) from its corner)
     count, complete = sc.list_candidates_3d(x, x, tris, sv, order, keys, ref, 0.8, 0.0, cand)
-    assert complete and count > len(sv)
+    assert complete
     d = [sc.closest_point(x, p, *tris[f])[0] for p, f in cand[:count]]
-    assert np.all(np.isclose(d, 0.0) | np.isclose(d, np.sqrt(0.5)))
+    assert np.all(np.isclose(d, 0.0))
 
 
 def _brute_force_pairs(x, rest, tris, sv, margin, exclude):
     out = set()
     for f, (a, b, c) in enumerate(tris):
+        quad = set(tris[f - f % 2:f - f % 2 + 2].ravel().tolist())
         for p in sv:
-            if p in (a, b, c):
+            if p in quad:
                 continue
             if (sc.closest_point(x, p, a, b, c)[0] < margin
                     and not sc.closest_point(rest, p, a, b, c)[0] < exclude):

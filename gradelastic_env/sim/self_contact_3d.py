@@ -73,7 +73,7 @@ inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it)
    triangle is on the material's side and is left alone. The pairs come from a Verlet
    list (:func:`list_candidates_3d`): every surface vertex–triangle pair within
    ``margin``, found per surface quad in a uniform grid of the surface vertices (cells
-   ``margin`` wide, the vertices sorted by cell with an insertion sort, as the
+   ``2 margin`` wide, the vertices sorted by cell with an insertion sort, as the
    order barely changes between lists: a triangle meets a few vertices besides its
    own, where a sweep along one axis, as in 2D, meets the whole slab of the surface
    it lies in), except pairs closer than ``exclude`` at rest: the triangles of the
@@ -572,15 +572,27 @@ def _cell(x, u, x0, y0, z0, g, nx, ny, nz):
 
 
 @njit(cache=True)
+def _on_quad(surface_tris, f0, f1, p):
+    """Whether ``p`` is a corner of the triangles ``f0 <= f < f1`` (one surface quad)."""
+    for f in range(f0, f1):
+        if p == surface_tris[f, 0] or p == surface_tris[f, 1] or p == surface_tris[f, 2]:
+            return True
+    return False
+
+
+@njit(cache=True)
 def list_candidates_3d(x, rest, surface_tris, surface_vertices, order, keys, reference, margin,
                        exclude, candidates):
     """List the ``(vertex, triangle)`` pairs within ``margin`` (see the module
     docstring); remember the surface positions in ``reference``. The broad phase is a
-    uniform grid of cells ``margin`` wide over the surface's bounding box:
+    uniform grid of cells ``2 margin`` wide over the surface's bounding box:
     ``order (S, 1)`` holds the surface vertices sorted by cell (``keys (S, 1)``, the
     cell's index ``ix + nx (iy + ny iz)``; an insertion sort, as the order barely
     changes between lists), and each surface quad (triangles ``2f, 2f + 1``) looks up
-    the rows of cells its box (widened by ``margin``) covers by bisection. Returns ``(count, complete)``:
+    the rows of cells its box (widened by ``margin``) covers by bisection. A quad's
+    own corners are never paired with its triangles (at rest ``1/√2`` voxels from
+    them at most: they are among the triangles around the vertex that the world's
+    ``exclude`` leaves out). Returns ``(count, complete)``:
     ``complete`` is False when ``candidates`` was too small for all of them."""
     n_s = surface_vertices.shape[0]
     cap = candidates.shape[0]
@@ -603,7 +615,7 @@ def list_candidates_3d(x, rest, surface_tris, surface_vertices, order, keys, ref
         x1 = max(x1, x[u, 0])
         y1 = max(y1, x[u, 1])
         z1 = max(z1, x[u, 2])
-    g = margin
+    g = 2.0 * margin
     nx = int((x1 - x0) / g) + 1
     ny = int((y1 - y0) / g) + 1
     nz = int((z1 - z0) / g) + 1
@@ -671,12 +683,12 @@ def list_candidates_3d(x, rest, surface_tris, surface_vertices, order, keys, ref
                     if (x[p, 0] < lox or x[p, 0] > hix or x[p, 1] < loy or x[p, 1] > hiy
                             or x[p, 2] < loz or x[p, 2] > hiz):
                         continue
+                    if _on_quad(surface_tris, f0, f1, p):
+                        continue
                     for f in range(f0, f1):
                         a = surface_tris[f, 0]
                         b = surface_tris[f, 1]
                         c = surface_tris[f, 2]
-                        if p == a or p == b or p == c:
-                            continue
                         dist, _, _, _, _, _, _ = closest_point(x, p, a, b, c)
                         if not dist < margin:
                             continue
