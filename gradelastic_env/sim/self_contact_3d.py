@@ -94,6 +94,16 @@ Cost when nothing is near: the element pass's gate skips every element below
 ``STRAIN_GATE`` of RMS strain, and a list at rest is empty (every pair outside
 ``exclude`` is at least a voxel apart, beyond the margin): a sub-step pays a test
 per element and the drift of the surface vertices.
+
+What it does not do (measured on a ball 8): the sweeps stop at
+``CONSTRAINT_PASSES``, so after a hard impact (10 voxels/s flat onto a floor) the
+fan tetrahedra are held at about 0.8 of their floor, not on it (none inside out:
+-0.6 without); the projections run after the vertex pass's floor and walls, so they
+can push a vertex up to about 0.3 voxels through a half-plane, which the next
+sub-step puts back; two parts closing faster than about 14 voxels/s (7 each) can
+still pass the thickness between sub-steps despite the world's travel bound; and a
+kinematic manipulator that presses the body far into a floor fights the floors, so
+the sub-steps and the cost of a control step grow many times.
 """
 
 from __future__ import annotations
