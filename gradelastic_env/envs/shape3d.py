@@ -153,8 +153,9 @@ class Shape3DEnv(Tabletop3DEnv):
 
     As for ``GradElastic/Push3D-v0`` (without ``goal_tolerance``; the manipulator is
     the sphere, smooth by default: ``manipulator_friction = 0``), plus
-    ``plastic_yield``, ``plastic_creep``, ``plastic_cap`` (as in Shape-v0), ``success_threshold`` (an IoU in ``(0, 1]``) and ``targets`` (a list
-    of target kinds); defaults from ``gradelastic_env/envs/scenes/shape3d.yaml``.
+    ``plastic_yield``, ``plastic_creep``, ``plastic_cap`` (as in Shape-v0),
+    ``success_threshold`` (an IoU in ``(0, 1]``) and ``targets`` (a list of target
+    kinds); defaults from ``gradelastic_env/envs/scenes/shape3d.yaml``.
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``,
     ``diverged``, ``is_success``, ``iou``, ``target_index`` and the reward terms.
     :class:`ScriptedPress` is the reference policy (the target's own press).
