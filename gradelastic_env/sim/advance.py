@@ -220,14 +220,17 @@ def _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work):
 
 
 @njit(cache=True)
-def advance(n_sub, dt, energy_limit, state, body, material, surroundings, manipulator,
+def advance(n_sub, dt, energy_limit, travel, state, body, material, surroundings, manipulator,
             self_contact, work, tangles):
     """Run ``n_sub`` sub-steps of length ``dt`` (serial); the bundles are the module's.
 
     Returns ``(done, energy, contacts, end_energy, finite, kinetic, potential, vmax,
     fastest)``:
     ``done < n_sub`` means the elastic energy at the start of sub-step ``done`` was
-    non-finite or above ``energy_limit`` (the caller rolls back). After a complete
+    non-finite or above ``energy_limit``, or (with ``fastest · dt > travel``) that a
+    vertex outran the travel bound in sub-step ``done``, where the step stops rather
+    than run the rest of the sub-steps that the caller is about to redo with more of
+    them (the caller rolls back either way; ``travel = inf``: never). After a complete
     step, ``end_energy`` is the elastic energy of the final state (as
     :func:`~gradelastic_env.sim.elastic.element_energy` with ``max_iter``, ``tol``;
     ``rot`` is not touched by it) and ``finite, kinetic, potential, vmax`` its
@@ -249,6 +252,8 @@ def advance(n_sub, dt, energy_limit, state, body, material, surroundings, manipu
             return s, energy, contacts, energy, False, 0.0, 0.0, 0.0, fastest
         _vertices(0, n_v, dt, state, body, surroundings, work)
         fastest = max(fastest, _max_speed(state[1]))
+        if fastest * dt > travel:  # the caller redoes the step with more sub-steps
+            return s, energy, contacts, energy, True, 0.0, 0.0, 0.0, fastest
         contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
     _share_rotation(tangled, state, body, material, tangles)
     _end_energy(0, n_el, tangled, state, body, material, work)
@@ -256,7 +261,7 @@ def advance(n_sub, dt, energy_limit, state, body, material, surroundings, manipu
 
 
 @njit(cache=True, parallel=True)
-def advance_parallel(n_sub, dt, energy_limit, state, body, material, surroundings,
+def advance_parallel(n_sub, dt, energy_limit, travel, state, body, material, surroundings,
                      manipulator, self_contact, work, tangles, threads):
     """:func:`advance` with the element and vertex passes split into one chunk per
     thread (``threads``, from ``numba.get_num_threads()``) in ``prange``.
@@ -288,6 +293,8 @@ def advance_parallel(n_sub, dt, energy_limit, state, body, material, surrounding
         for c in prange(nc_v):
             _vertices(n_v * c // nc_v, n_v * (c + 1) // nc_v, dt, state, body, surroundings, work)
         fastest = max(fastest, _max_speed(state[1]))
+        if fastest * dt > travel:
+            return s, energy, contacts, energy, True, 0.0, 0.0, 0.0, fastest
         contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
     _share_rotation(tangled, state, body, material, tangles)
     for c in prange(nc_el):
@@ -296,8 +303,8 @@ def advance_parallel(n_sub, dt, energy_limit, state, body, material, surrounding
 
 
 @njit(cache=True)
-def _advance_copies(first, step, n_sub, dt, energy_limit, active, state, body, material,
-                    surroundings, manipulator, self_contact, work, tangles, out):
+def _advance_copies(first, step, n_sub, dt, energy_limit, travel, active, state, body,
+                    material, surroundings, manipulator, self_contact, work, tangles, out):
     """:func:`advance` for the copies ``first, first + step, ...`` of a batch (see
     :func:`advance_batch`)."""
     x, v, rot, q = state
@@ -312,7 +319,7 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, active, state, body, m
         if not active[c]:
             continue
         r = advance(
-            n_sub[c], dt[c], energy_limit[c], (x[c], v[c], rot[c], q[c]), body,
+            n_sub[c], dt[c], energy_limit[c], travel, (x[c], v[c], rot[c], q[c]), body,
             (damping, volume_stiffness, plastic, yield_strain, creep_rate * dt[c], cap,
              max_iter, tol),
             surroundings,
@@ -334,33 +341,33 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, active, state, body, m
 
 
 @njit(cache=True)
-def advance_batch(n_sub, dt, energy_limit, active, state, body, material, surroundings,
-                  manipulator, self_contact, work, tangles, out):
+def advance_batch(n_sub, dt, energy_limit, travel, active, state, body, material,
+                  surroundings, manipulator, self_contact, work, tangles, out):
     """:func:`advance` for every copy ``c`` of a batch with ``active[c]``, one after
     the other (:func:`advance_batch_parallel` spreads them over the threads).
 
     The bundles are the module's, with a leading copy axis on every array that a
     world owns (``x (N, V, d)``, ``center (N, d)``, the self-contact lists, the work
     arrays, ``body_tangled (N, B)``, ...) and the mesh's constant arrays shared;
-    ``n_sub, dt, energy_limit (N,)`` are per copy and ``material``'s creep entry is
+    ``n_sub, dt, energy_limit (N,)`` are per copy (``travel`` is shared) and ``material``'s creep entry is
     the creep *rate* (multiplied by each copy's ``dt`` here, as the world does).
     Copy ``c``'s :func:`advance` sees exactly the arrays and numbers a single world
     in its state would pass, so it returns the same bits; its 9 results go to
     ``out[c]`` (as float64)."""
-    _advance_copies(0, 1, n_sub, dt, energy_limit, active, state, body, material,
+    _advance_copies(0, 1, n_sub, dt, energy_limit, travel, active, state, body, material,
                     surroundings, manipulator, self_contact, work, tangles, out)
 
 
 @njit(cache=True, parallel=True)
-def advance_batch_parallel(n_sub, dt, energy_limit, active, state, body, material,
+def advance_batch_parallel(n_sub, dt, energy_limit, travel, active, state, body, material,
                            surroundings, manipulator, self_contact, work, tangles, out, threads):
     """:func:`advance_batch` with the copies dealt out to ``threads`` threads in turn
     (thread ``t`` takes copies ``t, t + threads, ...``: copies that reset or touch the
     manipulator, and so cost less or more, spread evenly). Copies write only their
     own rows: race-free, and each copy's bits are the serial path's."""
     for t in prange(threads):
-        _advance_copies(t, threads, n_sub, dt, energy_limit, active, state, body, material,
-                        surroundings, manipulator, self_contact, work, tangles, out)
+        _advance_copies(t, threads, n_sub, dt, energy_limit, travel, active, state, body,
+                        material, surroundings, manipulator, self_contact, work, tangles, out)
 
 
 # Every kernel here calls the other modules' kernels (directly or through the

@@ -202,7 +202,7 @@ class WorldBatch:
         s["force_sum"].fill(0.0)
         s["rot_cap_hits"].fill(0)
         out = self._out
-        args = (n_sub, dt, limit, active, self._state, w0._body, self._material(),
+        args = (n_sub, dt, limit, w0._travel, active, self._state, w0._body, self._material(),
                 w0._surroundings(), self._manipulator, self._self_contact, self._work,
                 self._tangles, out)
         threads = min(get_num_threads(), n)

@@ -737,7 +737,7 @@ class World(WorldBase):
             dt = T / n_sub
             self._force_sum.fill(0.0)
             self._rot_cap_hits.fill(0)
-            args = (n_sub, dt, limit, self._state, self._body, self._material(dt),
+            args = (n_sub, dt, limit, self._travel, self._state, self._body, self._material(dt),
                     self._surroundings(), self._manipulator_bundle(),
                     self._self_contact_bundle(), self._work, self._tangles)
             if self.parallel:
@@ -753,7 +753,7 @@ class World(WorldBase):
                 self._sc_status[_OVERFLOW] = 0
                 continue
             fastest = out[8]
-            if out[0] == n_sub and fastest * dt > self._travel:
+            if fastest * dt > self._travel:  # (the kernel stopped at that sub-step)
                 # a vertex got faster than the sub-step allows: the step again with
                 # enough sub-steps for that speed (or a divergence at the cap)
                 self.set_state(self._backup)
