@@ -792,7 +792,7 @@ def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thi
         b = surface_tris[f, 1]
         c = surface_tris[f, 2]
         dist, u, s, w, dx, dy, dz = closest_point(x, p, a, b, c)
-        if not dist < thickness:
+        if not dist < (1.0 - _SLACK) * thickness:
             continue
         e1x = x[b, 0] - x[a, 0]
         e1y = x[b, 1] - x[a, 1]
