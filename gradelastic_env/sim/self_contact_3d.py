@@ -69,8 +69,11 @@ inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it)
    :func:`~gradelastic_env.sim.contact._closest_on_triangle`) along their line:
    ``Δp = w_p λ n``, ``Δa = -w_a u λ n`` (and ``b``, ``c`` alike), ``λ = depth / (w_p +
    u² w_a + s² w_b + w² w_c)``; their approaching normal velocity is removed
-   (inelastic, frictionless) and their angular momentum restored. A vertex behind the
-   triangle is on the material's side and is left alone. The pairs come from a Verlet
+   (inelastic, frictionless) and their angular momentum restored; a pair within
+   ``_SLACK`` of the thickness counts as clear, as a tetrahedron within ``_SLACK`` of
+   its floor does (a projection lands a hair short, and the sweeps would go on
+   repeating it until ``CONSTRAINT_PASSES``). A vertex behind the triangle is on the
+   material's side and is left alone. The pairs come from a Verlet
    list (:func:`list_candidates_3d`): every surface vertex–triangle pair within
    ``margin``, found per surface quad in a uniform grid of the surface vertices (cells
    ``2 margin`` wide, the vertices sorted by cell with an insertion sort, as the
@@ -782,8 +785,8 @@ def surface_drift_3d(x, surface_vertices, reference):
 
 @njit(cache=True)
 def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thickness):
-    """Resolve the listed pairs closer than ``thickness`` (in list order, in place).
-    Returns the number of pairs in contact."""
+    """Resolve the listed pairs closer than ``(1 - _SLACK) thickness`` (in list
+    order, in place). Returns the number of pairs in contact."""
     contacts = 0
     for k in range(count):
         p = candidates[k, 0]
