@@ -10,6 +10,7 @@ import pytest
 
 import gradelastic_env  # noqa: F401
 from gradelastic_env.bench import stability as S
+from gradelastic_env.sim.advance import advance
 from gradelastic_env.sim.mesh import build_mesh
 from gradelastic_env.sim.stepping import DEFAULT_MAX_SUBSTEPS
 from gradelastic_env.sim.voxels import make_shape
@@ -91,3 +92,20 @@ def test_a_thrown_body_never_passes_through_a_still_circle(speed):
     assert r["steps_enclosed"] == 0 and r["steps_with_vertex_inside"] == 0, r
     assert r["finite"] and r["max_energy_rel"] <= 1.0 + 1e-9, r
     assert r["recovered"], r
+
+
+def test_the_kernel_stops_at_the_sub_step_that_outruns_the_travel_bound():
+    # the world redoes such a step with more sub-steps, so the kernel runs no more of it
+    mesh = ball()
+    w = World(mesh, manipulator=Manipulator(radius=0.15, position=(3.0, 0.5), max_speed=0.0))
+    n_sub, dt = w.substeps_for()
+    v = np.zeros_like(mesh.rest_positions)
+    v[:, 0] = 200.0 * mesh.voxel_size  # 200 voxels/s: far beyond the travel bound at dt
+    for travel, stops_at in ((w._travel, 0), (np.inf, n_sub)):
+        w.set_positions(mesh.rest_positions, v)
+        limit, _, _ = w._step_limit(n_sub * dt)
+        out = advance(n_sub, dt, limit, travel, w._state, w._body, w._material(dt),
+                      w._surroundings(), w._manipulator_bundle(), w._self_contact_bundle(),
+                      w._work, w._tangles)
+        assert out[0] == stops_at
+        assert out[8] * dt > w._travel
