@@ -107,6 +107,18 @@ sub-step puts back; two parts closing faster than about 14 voxels/s (7 each) can
 still pass the thickness between sub-steps despite the world's travel bound; and a
 kinematic manipulator that presses the body far into a floor fights the floors, so
 the sub-steps and the cost of a control step grow many times.
+
+Cost while the manipulator pushes (Push3D-v0's ball 8 pushed by its cylinder, per
+sub-step run, one thread): about 50 us for the elements, vertices and the
+manipulator, and 180 us here: the candidate list (0.25 renewals per sub-step at about
+370 us each: the vertices near the manipulator move fast beyond the rigid motion, so
+the drift bound is reached every four sub-steps), the floor sweeps (1.85 sweeps over
+about 44 elements above the energy gate, which the ball's weight alone puts most of
+them above), the pairs (about 470 listed, mostly neighbouring surface vertices
+pressed closer than the margin) and the manipulator's contact again. The world's
+travel bound (``SELF_CONTACT_TRAVEL_3D``) doubles the sub-steps (8.7 per control
+step instead of 4): the vertices the manipulator presses move at about twice its
+speed, relative to their neighbours too.
 """
 
 from __future__ import annotations
