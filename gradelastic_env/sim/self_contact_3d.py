@@ -69,8 +69,11 @@ inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it)
    :func:`~gradelastic_env.sim.contact._closest_on_triangle`) along their line:
    ``Δp = w_p λ n``, ``Δa = -w_a u λ n`` (and ``b``, ``c`` alike), ``λ = depth / (w_p +
    u² w_a + s² w_b + w² w_c)``; their approaching normal velocity is removed
-   (inelastic, frictionless) and their angular momentum restored. A vertex behind the
-   triangle is on the material's side and is left alone. The pairs come from a Verlet
+   (inelastic, frictionless) and their angular momentum restored; a pair within
+   ``_SLACK`` of the thickness counts as clear, as a tetrahedron within ``_SLACK`` of
+   its floor does (a projection lands a hair short, and the sweeps would go on
+   repeating it until ``CONSTRAINT_PASSES``). A vertex behind the triangle is on the
+   material's side and is left alone. The pairs come from a Verlet
    list (:func:`list_candidates_3d`): every surface vertex–triangle pair within
    ``margin``, found per surface quad in a uniform grid of the surface vertices (cells
    ``2 margin`` wide, the vertices sorted by cell with an insertion sort, as the
@@ -104,6 +107,18 @@ sub-step puts back; two parts closing faster than about 14 voxels/s (7 each) can
 still pass the thickness between sub-steps despite the world's travel bound; and a
 kinematic manipulator that presses the body far into a floor fights the floors, so
 the sub-steps and the cost of a control step grow many times.
+
+Cost while the manipulator pushes (Push3D-v0's ball 8 pushed by its cylinder, per
+sub-step run, one thread): about 50 us for the elements, vertices and the
+manipulator, and 180 us here: the candidate list (0.25 renewals per sub-step at about
+370 us each: the vertices near the manipulator move fast beyond the rigid motion, so
+the drift bound is reached every four sub-steps), the floor sweeps (1.85 sweeps over
+about 44 elements above the energy gate, which the ball's weight alone puts most of
+them above), the pairs (about 470 listed, mostly neighbouring surface vertices
+pressed closer than the margin) and the manipulator's contact again. The world's
+travel bound (``SELF_CONTACT_TRAVEL_3D``) doubles the sub-steps (8.7 per control
+step instead of 4): the vertices the manipulator presses move at about twice its
+speed, relative to their neighbours too.
 """
 
 from __future__ import annotations
@@ -782,8 +797,8 @@ def surface_drift_3d(x, surface_vertices, reference):
 
 @njit(cache=True)
 def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thickness):
-    """Resolve the listed pairs closer than ``thickness`` (in list order, in place).
-    Returns the number of pairs in contact."""
+    """Resolve the listed pairs closer than ``(1 - _SLACK) thickness`` (in list
+    order, in place). Returns the number of pairs in contact."""
     contacts = 0
     for k in range(count):
         p = candidates[k, 0]
@@ -792,7 +807,7 @@ def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thi
         b = surface_tris[f, 1]
         c = surface_tris[f, 2]
         dist, u, s, w, dx, dy, dz = closest_point(x, p, a, b, c)
-        if not dist < thickness:
+        if not dist < (1.0 - _SLACK) * thickness:
             continue
         e1x = x[b, 0] - x[a, 0]
         e1y = x[b, 1] - x[a, 1]
