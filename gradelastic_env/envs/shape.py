@@ -8,7 +8,7 @@ from PIL import Image, ImageDraw
 from ..sim.checks import ParameterError
 from .base import TabletopEnv
 
-__all__ = ["ShapeEnv", "TARGETS", "HARD_TARGETS", "target_outline", "outline_iou"]
+__all__ = ["ShapeEnv", "IouTask", "TARGETS", "HARD_TARGETS", "target_outline", "outline_iou"]
 
 # The default target family (the ``targets`` keyword of scenes/shape.yaml),
 # drawn uniformly at reset (see target_outline for the kinds). Every target has
@@ -110,7 +110,36 @@ def outline_iou(loops: list[np.ndarray], target: np.ndarray, half: float) -> flo
     return raster_iou(_raster(loops, centre, half), _raster([target], centre, half))
 
 
-class ShapeEnv(TabletopEnv):
+class IouTask:
+    """The shaping task's rewards, shared by Shape-v0 and Shape3D-v0 (mixed in before
+    the tabletop scene): the change of the IoU with the target (``self.iou()``, last
+    value in ``self._iou``), the gap to the body, a bonus at ``success_threshold``."""
+
+    success_bonus = 10.0
+    iou_weight = 50.0
+    contact_weight = 0.2
+
+    def _reset_info(self) -> dict:
+        return {"iou": self._iou, "target_index": self.target_index, "is_success": False}
+
+    def _task_step(self):
+        iou = self.iou()
+        change = self.iou_weight * (iou - self._iou)
+        self._iou = iou
+        contact = -self.contact_weight * self.manipulator_gap() / self._half
+        success = iou >= self.config["success_threshold"]
+        bonus = self.success_bonus if success else 0.0
+        terms = {
+            "reward_iou": change,
+            "reward_contact": contact,
+            "reward_success": bonus,
+            "iou": iou,
+            "target_index": self.target_index,
+        }
+        return change + contact + bonus, success, terms
+
+
+class ShapeEnv(IouTask, TabletopEnv):
     """
     ## Description
 
@@ -203,9 +232,6 @@ class ShapeEnv(TabletopEnv):
     scene_name = "shape"
     task_keywords = ("plastic_yield", "plastic_creep", "plastic_cap", "success_threshold", "targets")
     plastic = True
-    success_bonus = 10.0
-    iou_weight = 50.0
-    contact_weight = 0.2
 
     def __init__(self, render_mode: str | None = None, **kwargs):
         super().__init__(render_mode=render_mode, **kwargs)
@@ -250,25 +276,6 @@ class ShapeEnv(TabletopEnv):
 
     def _goal_observation(self) -> np.ndarray:
         return ((self._target_points + self.body_centre()) / self._half).ravel()
-
-    def _reset_info(self) -> dict:
-        return {"iou": self._iou, "target_index": self.target_index, "is_success": False}
-
-    def _task_step(self):
-        iou = self.iou()
-        change = self.iou_weight * (iou - self._iou)
-        self._iou = iou
-        contact = -self.contact_weight * self.manipulator_gap() / self._half
-        success = iou >= self.config["success_threshold"]
-        bonus = self.success_bonus if success else 0.0
-        terms = {
-            "reward_iou": change,
-            "reward_contact": contact,
-            "reward_success": bonus,
-            "iou": iou,
-            "target_index": self.target_index,
-        }
-        return change + contact + bonus, success, terms
 
     def _render_goal(self) -> dict:
         return {"target_outline": self._target + self.body_centre()}

@@ -6,7 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim.checks import ParameterError
+from .features import drive
 from .occupancy import grid_iou, occupancy
+from .shape import IouTask
 from .tabletop3d import Tabletop3DEnv
 
 __all__ = ["Shape3DEnv", "TARGETS_3D", "press_recipe", "ScriptedPress"]
@@ -85,7 +87,7 @@ def _fibonacci_directions(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
-class Shape3DEnv(Tabletop3DEnv):
+class Shape3DEnv(IouTask, Tabletop3DEnv):
     """
     ## Description
 
@@ -171,9 +173,6 @@ class Shape3DEnv(Tabletop3DEnv):
     plastic = True
     manipulator_shape = "sphere"
     action_dim = 3
-    success_bonus = 10.0
-    iou_weight = 50.0
-    contact_weight = 0.2
 
     def __init__(self, render_mode: str | None = None, **kwargs):
         super().__init__(render_mode=render_mode, **kwargs)
@@ -240,7 +239,10 @@ class Shape3DEnv(Tabletop3DEnv):
             for _ in range(4 * GRID):  # at most (a waypoint is a few steps away)
                 if np.allclose(w.manipulator_position, point, rtol=0.0, atol=ARRIVED):
                     break
-                self._head_for(point)
+                pos = w.manipulator_position
+                action = np.clip((point - pos) / (self._speed * self._dt), -1.0, 1.0)
+                w.manipulator_velocity = drive(pos[None], action[None], self._speed, self._dt,
+                                               self._drive_low, self._drive_high)[0]
                 w.step(self._dt)
             w.manipulator_velocity = np.zeros(3)
             for _ in range(hold):
@@ -253,14 +255,6 @@ class Shape3DEnv(Tabletop3DEnv):
         w.reset()
         return x
 
-    def _head_for(self, point: np.ndarray) -> None:
-        """Drive the sphere toward ``point`` at up to full speed for one step."""
-        pos = self.world.manipulator_position
-        action = np.clip((point - pos) / (self._speed * self._dt), -1.0, 1.0)
-        target = np.clip(pos + action * self._speed * self._dt, self._drive_low,
-                         self._drive_high)
-        self.world.manipulator_velocity = (target - pos) / self._dt
-
     def _set_grid(self) -> None:
         """The target on the IoU grid: its pressed shape turned by the target's angle
         about the vertical; and its extent along the observed directions from its
@@ -272,7 +266,6 @@ class Shape3DEnv(Tabletop3DEnv):
                                       self._grid_cell, self._grid_shape)
         points = self._grid_points
         centroid = points[self._target_grid].mean(axis=0)
-        self._target_centroid = centroid
         # the target's extent along each direction from its centroid, to half a cell
         extent = np.zeros(TARGET_DIRECTIONS)
         steps = np.arange(1, 2 * GRID + 1) * (0.5 * self._grid_cell)
@@ -299,26 +292,6 @@ class Shape3DEnv(Tabletop3DEnv):
 
     def _goal_observation(self) -> np.ndarray:
         return self._target_extent / self._half
-
-    def _reset_info(self) -> dict:
-        return {"iou": self._iou, "target_index": self.target_index, "is_success": False}
-
-    def _task_step(self):
-        iou = self.iou()
-        change = self.iou_weight * (iou - self._iou)
-        self._iou = iou
-        contact = -self.contact_weight * self.manipulator_gap() / self._half
-        success = iou >= self.config["success_threshold"]
-        bonus = self.success_bonus if success else 0.0
-        terms = {
-            "reward_iou": change,
-            "reward_contact": contact,
-            "reward_success": bonus,
-            "iou": iou,
-            "target_index": self.target_index,
-        }
-        return change + contact + bonus, success, terms
-
 
     def _render_goal(self) -> dict:
         centre = self.body_centre()

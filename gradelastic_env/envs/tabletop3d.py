@@ -22,37 +22,16 @@ import numpy as np
 from ..sim import checks
 from ..sim.faces import surface_triangles
 from ..sim.world import HalfPlane, Manipulator, Plasticity, World
-from .base import WALL_FRICTION, TabletopEnv
+from .base import COMMON_KEYWORDS, WALL_FRICTION, TabletopEnv
 from .features import farthest_points
 
 __all__ = ["Tabletop3DEnv", "KEYWORDS_3D"]
 
-# Keywords every 3D tabletop scene takes; a task adds its own.
-KEYWORDS_3D = (
-    "shape",
-    "size",
-    "body_diameter",
-    "stiffness",
-    "density",
-    "damping",
-    "volume_stiffness",
-    "gravity",
-    "floor_friction",
-    "drag",
-    "control_dt",
-    "max_substeps",
-    "manipulator_radius",
-    "manipulator_speed",
-    "manipulator_friction",
-    "grade",
-    "max_level",
-    "element_budget",
-    "arena_half_size",
-    "surface_points",
-    "camera",
-    "render_width",
-    "render_height",
-)
+# Keywords every 3D tabletop scene takes (the 2D scene's, without its top-down table
+# friction, with the table under gravity, the drag, the observed surface points and the
+# camera); a task adds its own.
+KEYWORDS_3D = tuple(k for k in COMMON_KEYWORDS if k != "table_friction") + (
+    "gravity", "floor_friction", "drag", "surface_points", "camera")
 
 # Settling at construction: this long [s] with at least this much drag [1/s] on every
 # vertex (the damping of the model spares each element's rigid motion, so a body's
