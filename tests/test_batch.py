@@ -186,3 +186,120 @@ def test_a_copy_whose_candidate_list_overflows_grows_every_copys_row():
         _same(batch, singles)
     assert batch._stacks["sc_cand"].shape[1] > 8
     assert all(np.shares_memory(w._sc_cand, batch._stacks["sc_cand"]) for w in batch.worlds)
+
+
+# --- per-copy materials, friction and manipulator radius (issue 15) --------------------
+
+_VARIANTS = [  # (set_material kwargs, set_contact kwargs) per copy
+    ({}, {}),
+    ({"density": 1.7, "stiffness": 9.0, "volume_stiffness": 0.4},
+     {"table_friction": 0.3, "manipulator_radius": 0.04, "manipulator_friction": 0.8}),
+    ({"stiffness": 2.5}, {"manipulator_radius": 0.09}),
+]
+
+
+def _vary(world, material, contact):
+    world.set_material(**material)
+    world.set_contact(**contact)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_copies_with_their_own_material_evolve_as_single_worlds(threads):
+    """Each copy its own density, stiffness, volume term, table friction and
+    manipulator radius and friction: one kernel call, each copy's bits its single
+    world's (on one thread and on two)."""
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        batch, singles = _pair(3)
+        for c, (material, contact) in enumerate(_VARIANTS):
+            _vary(batch.worlds[c], material, contact)
+            _vary(singles[c], material, contact)
+        assert len({w.dt_max for w in singles}) == 3  # the copies do differ
+        rng = np.random.default_rng(4)
+        for c, w in enumerate(singles):
+            x = w.mesh.rest_positions + rng.uniform(-0.05, 0.05, size=w.dim)
+            w.set_positions(x)
+            batch.worlds[c].set_positions(x)
+        _drive(batch, singles, rng, 30)
+    finally:
+        numba.set_num_threads(previous)
+
+
+def test_copies_with_their_own_floor_friction_evolve_as_single_worlds_3d():
+    def world():
+        mesh = build_mesh(make_shape("ball", 3, 6), voxel_size=0.05, stiffness=20.0)
+        return World(mesh, gravity=(0.0, 0.0, -9.81), floor=0.0, damping=1.0,
+                     manipulator=Manipulator(radius=0.06, position=(0.25, 0.15, 0.15),
+                                             max_speed=0.5), control_dt=0.02)
+
+    batch = WorldBatch(world(), 2)
+    singles = [world(), world()]
+    for w in (batch.worlds[1], singles[1]):
+        w.set_contact(floor_friction=0.05, manipulator_radius=0.08)
+        w.set_material(density=2.0, volume_stiffness=0.2)
+    _drive(batch, singles, np.random.default_rng(5), 12)
+    assert not np.array_equal(batch.worlds[0].positions, batch.worlds[1].positions)
+
+
+def test_a_set_material_is_the_world_built_with_it():
+    """set_material re-lumps as the mesh would: the trajectory of a world given the
+    material afterwards is bit for bit that of a world built on it."""
+    base = _world()
+    mesh = base.mesh.with_material(density=2.0, stiffness=12.0)
+    built = World(mesh, walls=[HalfPlane((1.0, 0.0), -0.5, 0.3)], table_friction=0.4,
+                  damping=2.0, volume_stiffness=0.3,
+                  manipulator=Manipulator(radius=0.05, position=(0.3, 0.0), max_speed=0.5,
+                                          friction=0.1), control_dt=0.05)
+    base.set_material(density=2.0, stiffness=12.0, volume_stiffness=0.3)
+    base.set_contact(table_friction=0.4, manipulator_radius=0.05, manipulator_friction=0.1)
+    assert base.dt_max == built.dt_max and base.collapse_energy == built.collapse_energy
+    assert base.substeps_for() == built.substeps_for()
+    for w in (base, built):
+        w.manipulator_velocity = (-0.5, 0.0)
+    for _ in range(20):
+        a, b = base.step(), built.step()
+        assert a.substeps == b.substeps and a.energy == b.energy
+        assert np.array_equal(a.contact_force, b.contact_force)
+    assert np.array_equal(base.positions, built.positions)
+    assert base.mesh.density == 2.0 and base.mesh.stiffness == 12.0
+
+
+def test_set_material_and_set_contact_refuse_and_change_nothing():
+    w = _world()
+    w.set_positions(w.mesh.rest_positions + 0.01)
+    before, dt_max = w.get_state(), w.dt_max
+    k = w._k.copy()
+    with pytest.raises(ValueError, match=r"sub-steps, above max_substeps=10000; the sub-step "
+                                         r"is set by the stiffest element"):
+        w.set_material(stiffness=1e12)
+    with pytest.raises(ValueError, match="density must be a positive finite number"):
+        w.set_material(density=-1.0)
+    with pytest.raises(ValueError, match="volume_stiffness must be a finite number >= 0"):
+        w.set_material(volume_stiffness=float("nan"))
+    with pytest.raises(ValueError, match="manipulator_radius must be a positive finite number"):
+        w.set_contact(manipulator_radius=0.0)
+    with pytest.raises(ValueError, match="manipulator_friction must be a finite number >= 0"):
+        w.set_contact(manipulator_friction=-1.0)
+    with pytest.raises(ValueError, match=r"floor_friction must be None \(this world has no "
+                                         r"floor\)"):
+        w.set_contact(floor_friction=0.5)
+    with pytest.raises(ValueError, match="table_friction must be a finite number >= 0"):
+        w.set_contact(table_friction=-0.5)
+    with pytest.raises(ValueError, match=r"manipulator_radius must be None \(this world has "
+                                         r"no manipulator\)"):
+        World(w.mesh).set_contact(manipulator_radius=0.1)
+    assert w.dt_max == dt_max and np.array_equal(w._k, k)
+    assert w.manipulator.radius == 0.06 and w.table_friction == 1.0
+    assert np.array_equal(w.get_state().positions, before.positions)
+
+
+def test_a_stiffer_material_takes_more_substeps():
+    w = _world()
+    n = w.substeps_for()[0]
+    w.set_material(stiffness=400.0)  # 100x stiffer: 10x the frequency
+    assert w.substeps_for()[0] >= 8 * n
+    w.set_material(stiffness=4.0)
+    assert w.substeps_for()[0] == n
+    w.set_contact(manipulator_radius=0.01)  # the no-tunnelling bound: min(radius, voxel)
+    assert w.substeps_for()[0] > n

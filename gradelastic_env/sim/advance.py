@@ -71,7 +71,16 @@ from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
 from .self_contact_3d import self_contact_sweep_3d
 from .tangled import SHARED_ROTATION_ITERATIONS, shared_rotations
 
-__all__ = ["advance", "advance_parallel", "advance_batch", "advance_batch_parallel"]
+__all__ = ["advance", "advance_parallel", "advance_batch", "advance_batch_parallel",
+           "N_COEFFS", "COEF_VOLUME", "COEF_TABLE_FRICTION", "COEF_RADIUS",
+           "COEF_MANIPULATOR_FRICTION", "COEF_TRAVEL", "COEF_COLLAPSE", "COEF_MASS_TOTAL",
+           "COEF_DT_MAX"]
+
+# A world's numbers that may differ between the copies of a batch (its ``coeffs``
+# row; :class:`~gradelastic_env.sim.world.World` keeps them there): the index of each.
+(COEF_VOLUME, COEF_TABLE_FRICTION, COEF_RADIUS, COEF_MANIPULATOR_FRICTION, COEF_TRAVEL,
+ COEF_COLLAPSE, COEF_MASS_TOTAL, COEF_DT_MAX) = range(8)
+N_COEFFS = 8
 
 
 @njit(cache=True)
@@ -303,13 +312,15 @@ def advance_parallel(n_sub, dt, energy_limit, travel, state, body, material, sur
 
 
 @njit(cache=True)
-def _advance_copies(first, step, n_sub, dt, energy_limit, travel, active, state, body,
+def _advance_copies(first, step, n_sub, dt, energy_limit, coeffs, active, state, body,
                     material, surroundings, manipulator, self_contact, work, tangles, out):
     """:func:`advance` for the copies ``first, first + step, ...`` of a batch (see
     :func:`advance_batch`)."""
     x, v, rot, q = state
-    damping, volume_stiffness, plastic, yield_strain, creep_rate, cap, max_iter, tol = material
-    (has_manip, center, mvel, radius, friction, sides, n_surface, near, force_step, force_sum,
+    offsets, verts, q0, k, mass_share, rest_det, vinc_offsets, vinc, inv_mass, mass = body
+    damping, _, plastic, yield_strain, creep_rate, cap, max_iter, tol = material
+    gravity, has_gravity, table_drag, _, normal, plane_offset, plane_friction = surroundings
+    (has_manip, center, mvel, _, _, sides, n_surface, near, force_step, force_sum,
      shape) = manipulator
     (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order, keys,
      reference, candidates, status, thickness, margin, exclude) = self_contact
@@ -319,13 +330,18 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, travel, active, state,
         if not active[c]:
             continue
         r = advance(
-            n_sub[c], dt[c], energy_limit[c], travel, (x[c], v[c], rot[c], q[c]), body,
-            (damping, volume_stiffness, plastic, yield_strain, creep_rate * dt[c], cap,
+            n_sub[c], dt[c], energy_limit[c], coeffs[c, COEF_TRAVEL],
+            (x[c], v[c], rot[c], q[c]),
+            (offsets, verts, q0, k[c], mass_share[c], rest_det, vinc_offsets, vinc,
+             inv_mass[c], mass[c]),
+            (damping, coeffs[c, COEF_VOLUME], plastic, yield_strain, creep_rate * dt[c], cap,
              max_iter, tol),
-            surroundings,
-            (has_manip, center[c], mvel[c], radius, friction, sides, n_surface, near[c],
-             force_step[c], force_sum[c], shape),
-            (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order[c],
+            (gravity, has_gravity, table_drag, coeffs[c, COEF_TABLE_FRICTION], normal,
+             plane_offset, plane_friction[c]),
+            (has_manip, center[c], mvel[c], coeffs[c, COEF_RADIUS],
+             coeffs[c, COEF_MANIPULATOR_FRICTION], sides, n_surface, near[c], force_step[c],
+             force_sum[c], shape),
+            (on, gate[c], pair_offsets, pair_entries, rest, edges, surface_vertices, order[c],
              keys[c], reference[c], candidates[c], status[c], thickness, margin, exclude),
             (entry_force[c], elem_energy[c], rot_scratch[c], cap_hits[c]),
             (element_body, body_tangled[c], body_first, rotation_sums[c]))
@@ -341,32 +357,36 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, travel, active, state,
 
 
 @njit(cache=True)
-def advance_batch(n_sub, dt, energy_limit, travel, active, state, body, material,
+def advance_batch(n_sub, dt, energy_limit, coeffs, active, state, body, material,
                   surroundings, manipulator, self_contact, work, tangles, out):
     """:func:`advance` for every copy ``c`` of a batch with ``active[c]``, one after
     the other (:func:`advance_batch_parallel` spreads them over the threads).
 
     The bundles are the module's, with a leading copy axis on every array that a
     world owns (``x (N, V, d)``, ``center (N, d)``, the self-contact lists, the work
-    arrays, ``body_tangled (N, B)``, ...) and the mesh's constant arrays shared;
-    ``n_sub, dt, energy_limit (N,)`` are per copy (``travel`` is shared) and ``material``'s creep entry is
-    the creep *rate* (multiplied by each copy's ``dt`` here, as the world does).
+    arrays, ``body_tangled (N, B)``, and its material: ``k``, ``mass_share``,
+    ``inv_mass``, ``mass``, the self-contact ``gate``, ``plane_friction``) and the
+    mesh's constant arrays shared; ``n_sub, dt, energy_limit (N,)`` are per copy, and
+    so are the numbers of ``coeffs (N, N_COEFFS)`` (the volume stiffness, the table's
+    friction, the manipulator's radius and friction, the travel bound), which take the
+    place of the bundles' own slots for them; ``material``'s creep entry is the creep
+    *rate* (multiplied by each copy's ``dt`` here, as the world does).
     Copy ``c``'s :func:`advance` sees exactly the arrays and numbers a single world
     in its state would pass, so it returns the same bits; its 9 results go to
     ``out[c]`` (as float64)."""
-    _advance_copies(0, 1, n_sub, dt, energy_limit, travel, active, state, body, material,
+    _advance_copies(0, 1, n_sub, dt, energy_limit, coeffs, active, state, body, material,
                     surroundings, manipulator, self_contact, work, tangles, out)
 
 
 @njit(cache=True, parallel=True)
-def advance_batch_parallel(n_sub, dt, energy_limit, travel, active, state, body, material,
+def advance_batch_parallel(n_sub, dt, energy_limit, coeffs, active, state, body, material,
                            surroundings, manipulator, self_contact, work, tangles, out, threads):
     """:func:`advance_batch` with the copies dealt out to ``threads`` threads in turn
     (thread ``t`` takes copies ``t, t + threads, ...``: copies that reset or touch the
     manipulator, and so cost less or more, spread evenly). Copies write only their
     own rows: race-free, and each copy's bits are the serial path's."""
     for t in prange(threads):
-        _advance_copies(t, threads, n_sub, dt, energy_limit, travel, active, state, body,
+        _advance_copies(t, threads, n_sub, dt, energy_limit, coeffs, active, state, body,
                         material, surroundings, manipulator, self_contact, work, tangles, out)
 
 

@@ -50,6 +50,7 @@ class WorldBase:
         self.gravity = None if gravity is None else checks.vector("gravity", gravity, d)
         self.planes, self._plane_normal, self._plane_offset, self._plane_friction = half_planes(
             d, floor, floor_friction, walls)
+        self._has_floor = floor is not None  # then planes[0] (half_planes puts it first)
         self.table_friction = checks.non_negative("table_friction", table_friction)
         self.table_drag = checks.non_negative("table_drag", table_drag)
         self.damping = checks.non_negative("damping", damping)

@@ -1,8 +1,9 @@
 """N copies of one world stepped by one kernel call (issue 13).
 
 :class:`WorldBatch` holds N :class:`~gradelastic_env.sim.world.World` copies of one
-scene (the same mesh and settings, each its own state) whose arrays are rows of
-stacked arrays (``x (N, V, d)``, ...), so that
+scene (the same mesh geometry and settings, each its own state, and its own material,
+friction and manipulator radius: :meth:`World.set_material`, :meth:`World.set_contact`)
+whose arrays are rows of stacked arrays (``x (N, V, d)``, ``k (N, E)``, ...), so that
 :func:`~gradelastic_env.sim.advance.advance_batch_parallel` steps every copy in one
 call, spread over the threads (``numba.set_num_threads``; one thread or one copy:
 :func:`~gradelastic_env.sim.advance.advance_batch`, the same kernel without
@@ -31,10 +32,17 @@ from numba import get_num_threads, njit
 
 from . import checks
 from . import stepping as _stepping_module
-from .advance import advance_batch, advance_batch_parallel
+from .advance import (
+    COEF_COLLAPSE,
+    COEF_DT_MAX,
+    COEF_MASS_TOTAL,
+    COEF_TRAVEL,
+    advance_batch,
+    advance_batch_parallel,
+)
 from .numba_cache import tie_cache_to_callees
 from .state import SimulationDiverged
-from .stepping import energy_input, guard_limit, substeps_to_travel
+from .stepping import energy_input, guard_limit, substep_count, substeps_to_travel
 from .world import (
     _OVERFLOW,
     _TANGLED,
@@ -106,6 +114,7 @@ class WorldBatch:
         self._active = np.ones(n, dtype=np.bool_)
         # the step's plan and outcome per copy (see _plan and _finish)
         self._n_sub = np.zeros(n, dtype=np.int64)
+        self._n_sub0, self._T = np.zeros(n, dtype=np.int64), np.zeros(n)  # nominal plan
         self._dt, self._limit, self._budget = np.zeros(n), np.zeros(n), np.zeros(n)
         self._redo = np.zeros(n, dtype=np.bool_)
         self._touching = np.zeros(n, dtype=np.bool_)
@@ -123,9 +132,12 @@ class WorldBatch:
         return storage
 
     def _bundles(self) -> None:
-        """The kernel's stacked bundles (again after the candidate lists grow)."""
+        """The kernel's stacked bundles (again after the candidate lists grow): each
+        copy's state, workspaces and material (its rows), the mesh's arrays shared."""
         s, w = self._stacks, self.template
         self._state = (s["x"], s["v"], s["rot"], s["q"])
+        self._body = (w._offsets, w._verts, w._q0, s["k"], s["mass_share"], w._rest_det,
+                      w._vinc_offsets, w._vinc, s["inv_mass"], s["mass"])
         self._work = (s["entry_force"], s["elem_energy"], s["rot_scratch"], s["rot_cap_hits"])
         self._tangles = (w._element_body, s["body_tangled"], w._body_first, s["rot_acc"])
         m = w.manipulator
@@ -133,7 +145,7 @@ class WorldBatch:
                              0.0 if m is None else float(m.radius),
                              0.0 if m is None else float(m.friction), w._surface, w._n_surface,
                              s["near"], s["force_step"], s["force_sum"], w._shape)
-        self._self_contact = (w.self_contact, w._sc_gate, w._sc_pair_offsets,
+        self._self_contact = (w.self_contact, s["sc_gate"], w._sc_pair_offsets,
                               w._sc_pair_entries, w._rest, w._sc_edges, w._sc_verts,
                               s["sc_order"], s["sc_keys"], s["sc_ref"], s["sc_cand"],
                               s["sc_status"], w._sc_thickness, w._sc_margin, w._sc_exclude)
@@ -175,18 +187,24 @@ class WorldBatch:
         step that needs more than ``max_substeps``, nothing changed). A copy that
         diverges is rolled back and reported in the result instead of raising."""
         w0, s, n = self.template, self._stacks, self.n
-        n_sub0, dt0 = w0.substeps_for(control_dt)
-        w0._check_substeps(n_sub0, dt0)
-        T = n_sub0 * dt0
+        control_dt = w0.control_dt if control_dt is None else checks.positive("control_dt",
+                                                                              control_dt)
         if active is None:
-            self._active.fill(True)
+            active = np.ones(n, dtype=np.bool_)
         else:
-            self._active[:] = np.asarray(active, dtype=np.bool_)
+            active = np.asarray(active, dtype=np.bool_)
+        coeffs = s["coeffs"]
+        # each copy's own sub-steps for its material (a copy's world may have another)
+        n_sub0, T = self._n_sub0, self._T
+        _nominal_substeps(control_dt, coeffs[:, COEF_DT_MAX], n_sub0, T)
+        for c in np.flatnonzero(active & (n_sub0 > w0.max_substeps)):
+            self.worlds[c]._check_substeps(int(n_sub0[c]), T[c] / n_sub0[c])  # raises
+        self._active[:] = active
         active = self._active
         status, clock, flags = s["sc_status"], s["clock"], s["flags"]
         for c in np.flatnonzero((status[:, _TANGLED] != 0) & active):
             w = self.worlds[c]  # the shared rotation is no model of contact
-            w._untangle(w._bodies_within_reach(T))
+            w._untangle(w._bodies_within_reach(T[c]))
         for name, kept in self._backup.items():
             np.copyto(kept, s[name])
         for c in np.flatnonzero((flags[:, FLAG_SUMMARY] == 0) & active):
@@ -196,14 +214,16 @@ class WorldBatch:
             clock[c, CLOCK_VMAX] = w._vmax()
         blowup = np.array([w.energy_blowup for w in self.worlds])  # a copy's own may differ
         n_sub, dt, limit, budget = self._n_sub, self._dt, self._limit, self._budget
-        _plan(T, n_sub0, w0.max_substeps, w0._travel, w0._collapse_energy, w0._mass_total,
-              w0._gravity_norm, w0._extent, w0._manipulator_speed(), blowup, active, clock,
-              flags, n_sub, dt, limit, budget)
+        _plan(T, n_sub0, w0.max_substeps, coeffs, w0._gravity_norm, w0._extent,
+              w0._manipulator_speed(), blowup, active, clock, flags, n_sub, dt, limit, budget)
         s["force_sum"].fill(0.0)
         s["rot_cap_hits"].fill(0)
         out = self._out
-        args = (n_sub, dt, limit, w0._travel, active, self._state, w0._body, self._material(),
-                w0._surroundings(), self._manipulator, self._self_contact, self._work,
+        # the template's surroundings (built per step, as a world does) with each copy's
+        # plane frictions (its table friction is in coeffs)
+        surroundings = w0._surroundings()[:-1] + (s["plane_friction"],)
+        args = (n_sub, dt, limit, coeffs, active, self._state, self._body, self._material(),
+                surroundings, self._manipulator, self._self_contact, self._work,
                 self._tangles, out)
         threads = min(get_num_threads(), n)
         if threads > 1:
@@ -212,7 +232,7 @@ class WorldBatch:
             advance_batch(*args)
         redo, touching, check = self._redo, self._touching, self._check
         contact_force = np.zeros((n, w0.dim))
-        _finish(T, w0._travel, active, n_sub, dt, limit, budget, out, status, clock, flags,
+        _finish(T, coeffs, active, n_sub, dt, limit, budget, out, status, clock, flags,
                 s["rot_cap_hits"], s["force_sum"], contact_force, redo, touching, check)
         for c in np.flatnonzero(check):  # a tangled copy, or one the manipulator let go of
             self.worlds[c]._after_step_tangled(bool(touching[c]))
@@ -228,7 +248,7 @@ class WorldBatch:
             reasons={},
         )
         for c in np.flatnonzero(redo):
-            self._step_alone(int(c), T, result)
+            self._step_alone(int(c), float(T[c]), result)
         return result
 
     def _material(self) -> tuple:
@@ -284,8 +304,18 @@ class WorldBatch:
 
 
 @njit(cache=True)
-def _plan(T, n_sub0, max_substeps, travel, collapse_energy, mass_total, gravity_norm, extent,
-          manipulator_speed, blowup, active, clock, flags, n_sub, dt, limit, budget):
+def _nominal_substeps(control_dt, dt_max, n_sub0, T):
+    """Each copy's sub-steps and step length by its own stability bound, as
+    :meth:`World.substeps_for` plans them (``T = n · (control_dt / n)``)."""
+    for c in range(dt_max.shape[0]):
+        n = substep_count(control_dt, dt_max[c])
+        n_sub0[c] = n
+        T[c] = n * (control_dt / n)
+
+
+@njit(cache=True)
+def _plan(T, n_sub0, max_substeps, coeffs, gravity_norm, extent, manipulator_speed, blowup,
+          active, clock, flags, n_sub, dt, limit, budget):
     """The start of World.step for each active copy: the energy guard's limit and
     budget from the measured summary, the sub-steps for the fastest vertex."""
     for c in range(active.shape[0]):
@@ -293,19 +323,22 @@ def _plan(T, n_sub0, max_substeps, travel, collapse_energy, mass_total, gravity_
             continue
         fresh = flags[c, FLAG_SUMMARY] == 0
         e0, k0, vmax0 = clock[c, CLOCK_ELASTIC], clock[c, CLOCK_KINETIC], clock[c, CLOCK_VMAX]
+        mass_total = coeffs[c, COEF_MASS_TOTAL]
         limit[c], budget[c] = guard_limit(
-            blowup[c], collapse_energy, e0, k0,
-            energy_input(mass_total, gravity_norm, extent, manipulator_speed, T, vmax0, True),
-            energy_input(mass_total, gravity_norm, extent, manipulator_speed, T, vmax0, False),
+            blowup[c], coeffs[c, COEF_COLLAPSE], e0, k0,
+            energy_input(mass_total, gravity_norm, extent, manipulator_speed, T[c], vmax0, True),
+            energy_input(mass_total, gravity_norm, extent, manipulator_speed, T[c], vmax0,
+                         False),
             clock[c, CLOCK_BUDGET], fresh)
         flags[c, FLAG_SUMMARY] = 0
-        n = min(max_substeps, max(n_sub0, substeps_to_travel(T, vmax0, travel)))
+        n = min(max_substeps, max(n_sub0[c], substeps_to_travel(T[c], vmax0,
+                                                                coeffs[c, COEF_TRAVEL])))
         n_sub[c] = n
-        dt[c] = T / n
+        dt[c] = T[c] / n
 
 
 @njit(cache=True)
-def _finish(T, travel, active, n_sub, dt, limit, budget, out, status, clock, flags, cap_hits,
+def _finish(T, coeffs, active, n_sub, dt, limit, budget, out, status, clock, flags, cap_hits,
             force_sum, contact_force, redo, touching, check):
     """The end of World.step for each active copy that took the common path; ``redo``
     marks the others (a divergence, an overflowed candidate list, a vertex faster than
@@ -318,11 +351,11 @@ def _finish(T, travel, active, n_sub, dt, limit, budget, out, status, clock, fla
             continue
         done = out[c, 0]
         if (status[c, _OVERFLOW] != 0 or limit[c] < 0.0 or done < n_sub[c] or out[c, 4] == 0.0
-                or not out[c, 3] <= limit[c] or out[c, 8] * dt[c] > travel):
+                or not out[c, 3] <= limit[c] or out[c, 8] * dt[c] > coeffs[c, COEF_TRAVEL]):
             redo[c] = True
             continue
         touching[c] = out[c, 2] > 0.0
-        clock[c, CLOCK_TIME] += T
+        clock[c, CLOCK_TIME] += T[c]
         clock[c, CLOCK_ELASTIC] = out[c, 3]
         clock[c, CLOCK_KINETIC] = out[c, 5]
         clock[c, CLOCK_VMAX] = out[c, 7]
@@ -337,5 +370,6 @@ def _finish(T, travel, active, n_sub, dt, limit, budget, out, status, clock, fla
         check[c] = status[c, _TANGLED] != 0 or (flags[c, FLAG_TOUCHING] != 0 and not touching[c])
 
 
-# _plan calls the stepping module's kernels: keyed on its source too.
+# _plan and _nominal_substeps call the stepping module's kernels: keyed on its source too.
 tie_cache_to_callees(_plan, _stepping_module)
+tie_cache_to_callees(_nominal_substeps, _stepping_module)

@@ -35,7 +35,7 @@ from numba import njit
 from .contact import manipulator_substep_bound
 
 __all__ = ["max_frequency", "volume_entry_stiffness", "max_damping_rate", "stable_dt",
-           "substeps_for", "energy_input", "guard_limit", "substeps_to_travel",
+           "substeps_for", "substep_count", "energy_input", "guard_limit", "substeps_to_travel",
            "cap_speeds", "travel_bound", "DEFAULT_MAX_SUBSTEPS",
            "TRAVEL_FRACTION", "VOLUME_STRAIN_ALLOWANCE"]
 
@@ -142,9 +142,18 @@ def stable_dt(omega: float, gamma: float, safety_factor: float, manipulator,
     return dt
 
 
+@njit(cache=True)
+def substep_count(T: float, dt_max: float) -> int:
+    """The sub-steps of a control step of ``T`` seconds at ``dt_max`` (a kernel, so
+    that a world and a batch's per-copy loop share one compiled arithmetic)."""
+    if not math.isfinite(dt_max):
+        return 1
+    return max(1, math.ceil(T / dt_max - 1e-9))
+
+
 def substeps_for(T: float, dt_max: float) -> tuple[int, float]:
     """``(substeps, dt)`` for a control step of ``T`` seconds."""
-    n = max(1, math.ceil(T / dt_max - 1e-9)) if math.isfinite(dt_max) else 1
+    n = int(substep_count(float(T), float(dt_max)))
     return n, T / n
 
 

@@ -18,6 +18,7 @@ control step. On failure the state from before the control step is restored and
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -25,7 +26,19 @@ import numpy as np
 from numba import get_num_threads
 
 from . import checks
-from .advance import advance, advance_parallel
+from .advance import (
+    COEF_COLLAPSE,
+    COEF_DT_MAX,
+    COEF_MANIPULATOR_FRICTION,
+    COEF_MASS_TOTAL,
+    COEF_RADIUS,
+    COEF_TABLE_FRICTION,
+    COEF_TRAVEL,
+    COEF_VOLUME,
+    N_COEFFS,
+    advance,
+    advance_parallel,
+)
 from .base import WorldBase
 from .contact import element_sides, surface_triangles
 from .elastic import element_energy, rest_determinants
@@ -41,6 +54,7 @@ from .stepping import (
     max_damping_rate,
     max_frequency,
     stable_dt,
+    substeps_for,
     substeps_to_travel,
     travel_bound,
     volume_entry_stiffness,
@@ -106,6 +120,24 @@ SELF_CONTACT_TRAVEL_3D = 0.4 * SELF_CONTACT_THICKNESS
 # overflows, tangled (the flag of gradelastic_env.sim.tangled rides along).
 _VALID, _COUNT, _OVERFLOW, _TANGLED = 0, 1, 2, 3
 
+# The arrays of a world that its material, friction and manipulator set (World._allocate:
+# rows of a batch's stacked arrays, like the state); the kernels' per-copy numbers are
+# in "coeffs" (the COEF_* of gradelastic_env.sim.advance).
+_MATERIAL_ROWS = ("k", "mass_share", "inv_mass", "mass", "sc_gate", "plane_friction", "coeffs")
+
+
+def _coefficient(index: int, doc: str) -> property:
+    """An attribute kept in the world's ``coeffs`` row (so a batch reads it per copy)."""
+
+    def get(self) -> float:
+        return float(self._coeffs[index])
+
+    def put(self, value: float) -> None:
+        self._coeffs[index] = value
+
+    return property(get, put, doc=doc)
+
+
 # The step's bookkeeping of a world (see World._allocate): index of each value
 # (module constants, so a batch's kernels can read them).
 CLOCK_TIME, CLOCK_ELASTIC, CLOCK_KINETIC, CLOCK_VMAX, CLOCK_BUDGET = 0, 1, 2, 3, 4
@@ -164,7 +196,21 @@ class World(WorldBase):
             ``SELF_CONTACT_TRAVEL_3D`` voxels, so that two parts of the body cannot pass
             each other's contact thickness); a body too fast for even
             ``max_substeps`` is a divergence (:class:`SimulationDiverged`, rolled back).
+
+    Between steps, :meth:`set_material` gives the body another density, stiffness or
+    volume stiffness and :meth:`set_contact` other friction or another manipulator
+    radius (domain randomisation: each copy of a
+    :class:`~gradelastic_env.sim.batch.WorldBatch` may have its own). SI materials
+    (Young's modulus, Poisson ratio) map onto ``stiffness`` and ``volume_stiffness`` by
+    :func:`gradelastic_env.sim.materials.model_parameters`.
     """
+
+    volume_stiffness = _coefficient(COEF_VOLUME, "The volume energy's stiffness (see above).")
+    table_friction = _coefficient(COEF_TABLE_FRICTION, "The table's deceleration μ g.")
+    dt_max = _coefficient(COEF_DT_MAX, "The stable sub-step [s] (DESIGN.md §3).")
+    _travel = _coefficient(COEF_TRAVEL, "The farthest a vertex may move in one sub-step.")
+    _collapse_energy = _coefficient(COEF_COLLAPSE, "Energy of every element collapsed.")
+    _mass_total = _coefficient(COEF_MASS_TOTAL, "The body's mass.")
 
     def __init__(
         self,
@@ -188,11 +234,14 @@ class World(WorldBase):
         self_contact: bool | None = None,
         max_substeps: int = DEFAULT_MAX_SUBSTEPS,
     ):
+        # the per-copy numbers (a row of a batch's stacked array once allocated)
+        self._coeffs = np.zeros(N_COEFFS)
         self._init_surroundings(
             mesh, gravity=gravity, floor=floor, floor_friction=floor_friction, walls=walls,
             table_friction=table_friction, table_drag=table_drag, damping=damping,
             control_dt=control_dt, safety_factor=safety_factor, manipulator=manipulator,
             energy_blowup=energy_blowup)
+        self._mirror_manipulator()
         self.volume_stiffness = checks.non_negative("volume_stiffness", volume_stiffness)
         if plasticity is not None and not isinstance(plasticity, Plasticity):
             raise checks.ParameterError("plasticity", "a Plasticity or None", plasticity)
@@ -205,35 +254,147 @@ class World(WorldBase):
         self._pack_mesh(mesh)
         self._allocate()
         self.reset()
-        self._omega = max_frequency(self._verts, self._k[mesh.entry_element], self._inv_mass,
-                                    volume_entry_stiffness(self._offsets, self._q0, self._k,
-                                                           self.volume_stiffness))
-        self._damping_rate = max_damping_rate(self._verts, self._mass_share[mesh.entry_element],
-                                              self._inv_mass)
-        gamma = self.damping * self._damping_rate + self.table_drag
-        # the material's own bound, and with the manipulator's no-tunnelling bound
-        self._dt_material = stable_dt(self._omega, gamma, self.safety_factor, None,
-                                      mesh.voxel_size)
-        self.dt_max = stable_dt(self._omega, gamma, self.safety_factor, self.manipulator,
-                                mesh.voxel_size)
-        self._travel = travel_bound(mesh.voxel_size, self.manipulator)
+        self._set_bounds(self._bounds(self._k, self._inv_mass, self._mass_share,
+                                      self.volume_stiffness, self.manipulator))
+        self._check_substeps(*self.substeps_for(self.control_dt))
+
+    def _bounds(self, k: np.ndarray, inv_mass: np.ndarray, mass_share: np.ndarray,
+                volume_stiffness: float, manipulator: Manipulator | None) -> dict:
+        """The stability bounds of this body with the element stiffnesses ``k``, the
+        masses and the manipulator given (:mod:`~gradelastic_env.sim.stepping`): the
+        material's own sub-step, with the manipulator's no-tunnelling bound, the travel
+        bound, the collapse energy."""
+        mesh, h = self.mesh, self.mesh.voxel_size
+        omega = max_frequency(self._verts, k[mesh.entry_element], inv_mass,
+                              volume_entry_stiffness(self._offsets, self._q0, k, volume_stiffness))
+        damping_rate = max_damping_rate(self._verts, mass_share[mesh.entry_element], inv_mass)
+        gamma = self.damping * damping_rate + self.table_drag
+        travel = travel_bound(h, manipulator)
         if self.self_contact and self.dim == 3:
             # two surface vertices closing at twice this in a sub-step stay on each
             # other's outward side, so the contact catches them (SELF_CONTACT_TRAVEL_3D)
-            self._travel = min(self._travel, SELF_CONTACT_TRAVEL_3D * mesh.voxel_size)
-        self._check_substeps(*self.substeps_for(self.control_dt))
+            travel = min(travel, SELF_CONTACT_TRAVEL_3D * h)
+        # every element collapsed to its centre: ½ k_e Σ|q|², and (J = 0) the volume
+        # energy ½ κ_e = ½ volume_stiffness k_e Σ|q|²
+        collapse = float(0.5 * np.sum(k[mesh.entry_element] * np.sum(self._q0**2, axis=1)))
+        if volume_stiffness > 0.0:
+            collapse *= 1.0 + volume_stiffness
+        return {"_omega": omega, "_damping_rate": damping_rate,
+                "_dt_material": stable_dt(omega, gamma, self.safety_factor, None, h),
+                "dt_max": stable_dt(omega, gamma, self.safety_factor, manipulator, h),
+                "_travel": travel, "_collapse_energy": collapse}
 
-    def _check_substeps(self, n: int, dt: float) -> None:
+    def _set_bounds(self, bounds: dict) -> None:
+        for name, value in bounds.items():
+            setattr(self, name, value)
+
+    def _mirror_manipulator(self) -> None:
+        m = self.manipulator
+        self._coeffs[COEF_RADIUS] = 0.0 if m is None else float(m.radius)
+        self._coeffs[COEF_MANIPULATOR_FRICTION] = 0.0 if m is None else float(m.friction)
+
+    # --- the material and the contact, changed between steps --------------------------
+
+    def set_material(self, *, density: float | None = None, stiffness: float | None = None,
+                     volume_stiffness: float | None = None) -> None:
+        """Give the body another material (``None`` keeps a value): the mesh's
+        ``density`` and ``stiffness`` (its masses and element stiffnesses, re-lumped as
+        :meth:`Mesh.with_material` does, so the world is the one built on that mesh)
+        and the ``volume_stiffness``. The sub-step bound follows the material; the
+        state is kept. A material whose ``control_dt`` needs more than
+        ``max_substeps`` sub-steps is refused (``ValueError``, nothing changed), as
+        at construction."""
+        if density is not None:
+            density = checks.positive("density", density)
+        if stiffness is not None:
+            stiffness = checks.positive("stiffness", stiffness)
+        vs = (self.volume_stiffness if volume_stiffness is None
+              else checks.non_negative("volume_stiffness", volume_stiffness))
+        mesh = self.mesh.with_material(density=density, stiffness=stiffness)
+        k = np.ascontiguousarray(mesh.element_stiffness, dtype=np.float64)
+        mass = np.asarray(mesh.vertex_mass, dtype=np.float64)
+        inv_mass = np.where(mass > 0, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
+        mass_share = mesh.density * np.asarray(mesh.element_volume) / np.diff(self._offsets)
+        bounds = self._bounds(k, inv_mass, mass_share, vs, self.manipulator)
+        n, dt = substeps_for(self.control_dt, bounds["dt_max"])
+        self._check_substeps(n, dt, bounds)
+        self.mesh = mesh
+        np.copyto(self._k, k)
+        np.copyto(self._mass, mass)
+        np.copyto(self._inv_mass, inv_mass)
+        np.copyto(self._mass_share, mass_share)
+        np.copyto(self._sc_gate, gate_energies(k, self._offsets, self._q0))
+        self._mass_total = float(mass.sum())
+        self.volume_stiffness = vs
+        self._set_bounds(bounds)
+        self._summary = None  # the energies changed: the next step measures them
+
+    def set_contact(self, *, table_friction: float | None = None,
+                    floor_friction: float | None = None,
+                    manipulator_radius: float | None = None,
+                    manipulator_friction: float | None = None) -> None:
+        """Other friction or another manipulator radius (``None`` keeps a value): the
+        table's ``table_friction`` (μ g), the floor's Coulomb ``floor_friction`` (a
+        world with a floor), the manipulator's ``radius`` and ``friction`` (a world
+        with one). The sub-step and travel bounds follow the radius; refused
+        (``ValueError``, nothing changed) past ``max_substeps``, as at construction."""
+        if table_friction is not None:
+            table_friction = checks.non_negative("table_friction", table_friction)
+        if floor_friction is not None:
+            if not self._has_floor:
+                raise checks.ParameterError("floor_friction", "None (this world has no floor)",
+                                            floor_friction)
+            try:
+                floor = dataclasses.replace(self.planes[0], friction=floor_friction)
+            except checks.ParameterError as exc:
+                raise exc.renamed("floor_friction") from None
+        m = self.manipulator
+        if manipulator_radius is not None or manipulator_friction is not None:
+            if m is None:
+                name = "manipulator_radius" if manipulator_radius is not None else \
+                    "manipulator_friction"
+                raise checks.ParameterError(name, "None (this world has no manipulator)",
+                                            manipulator_radius if name == "manipulator_radius"
+                                            else manipulator_friction)
+            try:
+                m = dataclasses.replace(
+                    m, radius=m.radius if manipulator_radius is None else manipulator_radius,
+                    friction=m.friction if manipulator_friction is None else manipulator_friction)
+            except checks.ParameterError as exc:
+                raise exc.renamed({"Manipulator.radius": "manipulator_radius",
+                                   "Manipulator.friction": "manipulator_friction"}.get(
+                                       exc.name, exc.name)) from None
+        bounds = None
+        if m is not self.manipulator:
+            bounds = self._bounds(self._k, self._inv_mass, self._mass_share,
+                                  self.volume_stiffness, m)
+            n, dt = substeps_for(self.control_dt, bounds["dt_max"])
+            self._check_substeps(n, dt, bounds, m)
+        if table_friction is not None:
+            self.table_friction = table_friction
+        if floor_friction is not None:
+            self.planes = (floor,) + self.planes[1:]
+            self._plane_friction[0] = floor.friction
+        if bounds is not None:
+            self.manipulator = m
+            self._mirror_manipulator()
+            self._set_bounds(bounds)
+
+    def _check_substeps(self, n: int, dt: float, bounds: dict | None = None,
+                        manipulator: Manipulator | None = None) -> None:
         """Refuse a control step that needs more than ``max_substeps`` sub-steps,
         naming what sets the sub-step: the stiffest element for its mass (the
-        material's stiffness and density, the voxel size) or the manipulator's speed."""
+        material's stiffness and density, the voxel size) or the manipulator's speed
+        (``bounds`` and ``manipulator``: those of a material or manipulator not yet
+        set; default this world's)."""
         if n <= self.max_substeps:
             return
         h = self.mesh.voxel_size
-        dt_material = self._dt_material
-        dt_manipulator = stable_dt(0.0, 0.0, 1.0, self.manipulator, h)  # inf without one
+        dt_material = self._dt_material if bounds is None else bounds["_dt_material"]
+        m = self.manipulator if manipulator is None else manipulator
+        dt_manipulator = stable_dt(0.0, 0.0, 1.0, m, h)  # inf without one
         if dt_manipulator < dt_material:
-            driver = (f"the manipulator's max_speed={self.manipulator.max_speed:g} (a quarter "
+            driver = (f"the manipulator's max_speed={m.max_speed:g} (a quarter "
                       f"of min(radius, voxel) per sub-step: {dt_manipulator:.3g} s)")
         else:
             driver = (f"the stiffest element for its mass (stiffness, density and voxel size "
@@ -275,12 +436,6 @@ class World(WorldBase):
         self._mass_share = mesh.density * np.asarray(mesh.element_volume) / counts
         self._q0 = np.array(mesh.element_rest_offsets, dtype=np.float64)
         self._rest_det = rest_determinants(self._offsets, self._q0)
-        # every element collapsed to its centre: ½ k_e Σ|q|², and (J = 0) the volume
-        # energy ½ κ_e = ½ volume_stiffness k_e Σ|q|²
-        self._collapse_energy = float(
-            0.5 * np.sum(self._k[mesh.entry_element] * np.sum(self._q0**2, axis=1)))
-        if self.volume_stiffness > 0.0:
-            self._collapse_energy *= 1.0 + self.volume_stiffness
         self._extent = float(np.linalg.norm(np.ptp(np.asarray(mesh.rest_positions), axis=0)))
         self._extent += mesh.voxel_size
         self._rest = np.ascontiguousarray(mesh.rest_positions, dtype=np.float64)
@@ -324,6 +479,14 @@ class World(WorldBase):
         mesh, d = self.mesh, self.dim
         E, nnz = mesh.n_elements, len(self._verts)
         new = storage or (lambda name, shape, dtype=np.float64: np.zeros(shape, dtype))
+        # The material's arrays and the per-copy numbers (COEF_*) are this world's own
+        # too: a batch's copies may each have another material, friction or manipulator
+        # radius (set_material, set_contact), in the same kernel call.
+        for name in _MATERIAL_ROWS:
+            value = getattr(self, "_" + name)
+            row = new(name, value.shape, value.dtype)
+            row[...] = value
+            setattr(self, "_" + name, row)
         self._rot_width = 1 if d == 2 else 4
         self._x = new("x", (mesh.n_vertices, d))
         self._v = new("v", (mesh.n_vertices, d))
