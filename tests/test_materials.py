@@ -20,12 +20,13 @@ from gradelastic_env.sim.materials import (
 
 @pytest.mark.parametrize("dim,nu", [(2, 0.0), (2, 0.45), (3, 0.25), (3, 0.49)])
 def test_calibration_measured_again_matches_the_request(dim, nu):
-    # the target is 3%; the map reaches ~2e-11 on E and ~1e-12 on nu
+    # the target is 3%; the map reaches 1.7e-11 on E and 1.2e-9 on nu (at
+    # nu = 0: the shear test's cubic term at the test strain)
     (row,) = calibration_table(poisson_ratios=(nu,), dims=(dim,), young_modulus=3.0e3)
     assert set(row) == {"dim", "poisson_ratio", "young_modulus", "measured_young_modulus",
                         "measured_poisson_ratio"}
-    assert row["measured_young_modulus"] == pytest.approx(3.0e3, rel=1e-9)
-    assert row["measured_poisson_ratio"] == pytest.approx(nu, abs=1e-9)
+    assert row["measured_young_modulus"] == pytest.approx(3.0e3, rel=1e-10)
+    assert row["measured_poisson_ratio"] == pytest.approx(nu, abs=5e-9)
 
 
 @pytest.mark.parametrize("dim,nu", [(2, 0.3), (3, 0.45)])
@@ -137,3 +138,15 @@ def test_the_static_solve_refuses_to_report_an_unconverged_test(monkeypatch):
     monkeypatch.setattr(materials, "RESIDUAL_TOL", 0.0)
     with pytest.raises(RuntimeError, match="did not converge"):
         measure_moduli(1.0, 0.1, 2, voxels=2)
+
+
+def test_material_moduli_invert_model_parameters():
+    for dim in (2, 3):
+        for nu in (0.0, 0.2, 0.45, 0.49):
+            E, nu_back = materials.material_moduli(*model_parameters(5.0e3, nu, dim), dim)
+            assert E == pytest.approx(5.0e3, rel=1e-12)  # reached ~1e-16
+            assert nu_back == pytest.approx(nu, abs=1e-12)
+    E, nu = materials.material_moduli(4.0, 0.0, 2)  # the old Push-v0 model: E = s/d
+    assert E == pytest.approx(2.0, rel=1e-9) and nu == 0.0
+    assert model_parameters(2.0, 0.0, 2)[1] == 0.0  # nu = 0: no volume term at all
+    assert materials.material_moduli(1.0, 1e6, 3)[1] < 0.5

@@ -26,7 +26,8 @@ kernels, and :func:`model_parameters` inverts a table of those measurements
 homogeneous (the boundary conditions admit a uniform strain), so they measure the
 material, not the specimen's shape. Measured: linear theory holds to 1.5e-8 over
 ``ν`` in ``[0, 0.49]``, 2D and 3D (at the test strain of 1e-4, stretch and squeeze
-averaged), and the corrected map to ~1e-11.
+averaged), and the corrected map to 2e-11 on ``E`` and 1.2e-9 on ``ν`` (the shear
+test's cubic term): far inside the issue's 3%.
 
 Units: world lengths in metres, times in seconds, so ``E`` in Pa, densities in
 kg/m³ (2D: per metre of thickness) and forces in N (2D: N per metre of thickness).
@@ -55,6 +56,7 @@ __all__ = [
     "lame_parameters",
     "linear_model_parameters",
     "model_parameters",
+    "material_moduli",
     "measure_moduli",
     "material_tests",
     "calibration_table",
@@ -75,8 +77,8 @@ TEST_STRAIN = 1e-4
 # moduli; a test checks two).
 TEST_VOXELS = {2: 8, 3: 6}
 # The static solve stops when no free vertex has a net force above this fraction of
-# the force the strain puts on one voxel face.
-RESIDUAL_TOL = 1e-9
+# the force the strain puts on one voxel face (round-off sits near 1e-11 of it).
+RESIDUAL_TOL = 1e-10
 _ROTATION_TOL = 1e-13
 _ROTATION_ITERATIONS = 64
 
@@ -340,13 +342,19 @@ def measure_calibration(poisson_ratios=CALIBRATION_POISSON_RATIOS, dims=(2, 3),
 
 @cache
 def _stored_calibration() -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per dimension ``(ν, E ratio, measured ν)`` of the stored calibration."""
+    """Per dimension ``(ν, E ratio, ν ratio)`` of the stored calibration: the measured
+    ``E`` and the requested ``ν`` over the measured one (at ``ν = 0``, where the model
+    has no volume term and ``ν = 0`` exactly, the next point's, so that the correction
+    keeps ``ν = 0`` at ``volume_stiffness = 0``)."""
     rows = stored_calibration()
     out = {}
     for dim in (2, 3):
         mine = sorted((r for r in rows if r["dim"] == dim), key=lambda r: r["poisson_ratio"])
-        out[dim] = tuple(np.array([r[key] for r in mine]) for key in
-                         ("poisson_ratio", "young_modulus_ratio", "measured_poisson_ratio"))
+        nu = np.array([r["poisson_ratio"] for r in mine])
+        nu_measured = np.array([r["measured_poisson_ratio"] for r in mine])
+        nu_ratio = np.divide(nu, nu_measured, out=np.ones_like(nu), where=nu > 0)
+        nu_ratio[nu == 0] = nu_ratio[np.flatnonzero(nu > 0)[0]]
+        out[dim] = (nu, np.array([r["young_modulus_ratio"] for r in mine]), nu_ratio)
         for a in out[dim]:
             a.flags.writeable = False
     return out
@@ -360,16 +368,32 @@ def model_parameters(young_modulus: float, poisson_ratio: float, dim: int) -> tu
     of thickness).
 
     Linear theory (:func:`linear_model_parameters`) corrected by the stored
-    measurements (:data:`CALIBRATION_FILE`): the requested ratio less the measured
-    error at it, then the stiffness over the measured ``E`` ratio (both interpolated
-    between the measured ratios; the measured errors are ~1e-8, the corrected map's
-    ~1e-11)."""
+    measurements (:data:`CALIBRATION_FILE`): the requested ratio times the measured
+    ratio of requested to effective ``ν`` at it, then the stiffness over the measured
+    ``E`` ratio (both interpolated between the measured ratios; the measured errors
+    are ~1e-8, the corrected map's 2e-11 on ``E``; ``ν = 0`` stays exactly 0, no
+    volume term)."""
     E, nu, dim = _check_material(young_modulus, poisson_ratio, dim)
-    ratios, e_ratio, nu_measured = _stored_calibration()[dim]
-    nu_model = nu - float(np.interp(nu, ratios, nu_measured - ratios))
-    nu_model = min(max(nu_model, 0.0), POISSON_RATIO_MAX)
+    ratios, e_ratio, nu_ratio = _stored_calibration()[dim]
+    nu_model = min(nu * float(np.interp(nu, ratios, nu_ratio)), POISSON_RATIO_MAX)
     s, v = linear_model_parameters(E, nu_model, dim)
     return s / float(np.interp(nu_model, ratios, e_ratio)), v
+
+
+def material_moduli(stiffness: float, volume_stiffness: float, dim: int) -> tuple[float, float]:
+    """The inverse of :func:`model_parameters`: the ``(E [Pa], ν)`` of the
+    full-resolution model with ``stiffness`` and ``volume_stiffness`` (linear theory,
+    ``ν = d v / (1 + 2 d v)``, ``E = s (1 + ν) / d``, with the stored measured
+    correction; a ``volume_stiffness`` past ``POISSON_RATIO_MAX`` has ``ν`` up to 0.5
+    by linear theory, its correction taken at the last measured ratio)."""
+    stiffness = checks.positive("stiffness", stiffness)
+    v = checks.non_negative("volume_stiffness", volume_stiffness)
+    if isinstance(dim, bool) or dim not in (2, 3):
+        raise checks.ParameterError("dim", "2 or 3", dim)
+    nu_model = dim * v / (1.0 + 2.0 * dim * v)
+    ratios, e_ratio, nu_ratio = _stored_calibration()[int(dim)]
+    E = stiffness * (1.0 + nu_model) / dim * float(np.interp(nu_model, ratios, e_ratio))
+    return E, nu_model / float(np.interp(nu_model, ratios, nu_ratio))
 
 
 def calibration_table(poisson_ratios=CALIBRATION_POISSON_RATIOS, dims=(2, 3),
