@@ -297,8 +297,10 @@ def test_set_material_and_set_contact_refuse_and_change_nothing():
 def test_a_stiffer_material_takes_more_substeps():
     w = _world()
     n = w.substeps_for()[0]
+    planned = w.substeps_with(stiffness=400.0)
+    assert w.substeps_for()[0] == n  # nothing set
     w.set_material(stiffness=400.0)  # 100x stiffer: 10x the frequency
-    assert w.substeps_for()[0] >= 8 * n
+    assert w.substeps_for()[0] == planned >= 8 * n
     w.set_material(stiffness=4.0)
     assert w.substeps_for()[0] == n
     w.set_contact(manipulator_radius=0.01)  # the no-tunnelling bound: min(radius, voxel)

@@ -304,20 +304,10 @@ class World(WorldBase):
         state is kept. A material whose ``control_dt`` needs more than
         ``max_substeps`` sub-steps is refused (``ValueError``, nothing changed), as
         at construction."""
-        if density is not None:
-            density = checks.positive("density", density)
-        if stiffness is not None:
-            stiffness = checks.positive("stiffness", stiffness)
-        vs = (self.volume_stiffness if volume_stiffness is None
-              else checks.non_negative("volume_stiffness", volume_stiffness))
-        mesh = self.mesh.with_material(density=density, stiffness=stiffness)
-        k = np.ascontiguousarray(mesh.element_stiffness, dtype=np.float64)
-        mass = np.asarray(mesh.vertex_mass, dtype=np.float64)
-        inv_mass = np.where(mass > 0, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
-        mass_share = mesh.density * np.asarray(mesh.element_volume) / np.diff(self._offsets)
-        bounds = self._bounds(k, inv_mass, mass_share, vs, self.manipulator)
-        n, dt = substeps_for(self.control_dt, bounds["dt_max"])
-        self._check_substeps(n, dt, bounds)
+        material, _, bounds = self._candidate(density, stiffness, volume_stiffness, None, None)
+        if material is None:
+            return
+        mesh, k, mass, inv_mass, mass_share, vs = material
         self.mesh = mesh
         np.copyto(self._k, k)
         np.copyto(self._mass, mass)
@@ -348,14 +338,57 @@ class World(WorldBase):
                 floor = dataclasses.replace(self.planes[0], friction=floor_friction)
             except checks.ParameterError as exc:
                 raise exc.renamed("floor_friction") from None
+        _, m, bounds = self._candidate(None, None, None, manipulator_radius,
+                                       manipulator_friction)
+        if table_friction is not None:
+            self.table_friction = table_friction
+        if floor_friction is not None:
+            self.planes = (floor,) + self.planes[1:]
+            self._plane_friction[0] = floor.friction
+        if m is not self.manipulator:
+            self.manipulator = m
+            self._mirror_manipulator()
+            self._set_bounds(bounds)
+
+    def substeps_with(self, *, density: float | None = None, stiffness: float | None = None,
+                      volume_stiffness: float | None = None,
+                      manipulator_radius: float | None = None) -> int:
+        """The sub-steps of ``control_dt`` with that material and manipulator radius
+        (``None``: this world's), without setting them; raises what
+        :meth:`set_material` and :meth:`set_contact` would (past ``max_substeps``)."""
+        _, _, bounds = self._candidate(density, stiffness, volume_stiffness,
+                                       manipulator_radius, None)
+        return substeps_for(self.control_dt, bounds["dt_max"])[0]
+
+    def _candidate(self, density, stiffness, volume_stiffness, manipulator_radius,
+                   manipulator_friction):
+        """``(material, manipulator, bounds)`` of the world with these values (``None``:
+        its own), checked, the sub-steps of ``control_dt`` within ``max_substeps``:
+        ``material`` is ``(mesh, k, mass, inv_mass, mass_share, volume_stiffness)`` or
+        ``None`` (unchanged)."""
+        material = None
+        k, inv_mass, mass_share = self._k, self._inv_mass, self._mass_share
+        vs = self.volume_stiffness
+        if density is not None or stiffness is not None or volume_stiffness is not None:
+            if density is not None:
+                density = checks.positive("density", density)
+            if stiffness is not None:
+                stiffness = checks.positive("stiffness", stiffness)
+            if volume_stiffness is not None:
+                vs = checks.non_negative("volume_stiffness", volume_stiffness)
+            mesh = self.mesh.with_material(density=density, stiffness=stiffness)
+            k = np.ascontiguousarray(mesh.element_stiffness, dtype=np.float64)
+            mass = np.asarray(mesh.vertex_mass, dtype=np.float64)
+            inv_mass = np.where(mass > 0, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
+            mass_share = mesh.density * np.asarray(mesh.element_volume) / np.diff(self._offsets)
+            material = (mesh, k, mass, inv_mass, mass_share, vs)
         m = self.manipulator
         if manipulator_radius is not None or manipulator_friction is not None:
             if m is None:
-                name = "manipulator_radius" if manipulator_radius is not None else \
-                    "manipulator_friction"
-                raise checks.ParameterError(name, "None (this world has no manipulator)",
-                                            manipulator_radius if name == "manipulator_radius"
-                                            else manipulator_friction)
+                name, value = (("manipulator_radius", manipulator_radius)
+                               if manipulator_radius is not None
+                               else ("manipulator_friction", manipulator_friction))
+                raise checks.ParameterError(name, "None (this world has no manipulator)", value)
             try:
                 m = dataclasses.replace(
                     m, radius=m.radius if manipulator_radius is None else manipulator_radius,
@@ -364,21 +397,10 @@ class World(WorldBase):
                 raise exc.renamed({"Manipulator.radius": "manipulator_radius",
                                    "Manipulator.friction": "manipulator_friction"}.get(
                                        exc.name, exc.name)) from None
-        bounds = None
-        if m is not self.manipulator:
-            bounds = self._bounds(self._k, self._inv_mass, self._mass_share,
-                                  self.volume_stiffness, m)
-            n, dt = substeps_for(self.control_dt, bounds["dt_max"])
-            self._check_substeps(n, dt, bounds, m)
-        if table_friction is not None:
-            self.table_friction = table_friction
-        if floor_friction is not None:
-            self.planes = (floor,) + self.planes[1:]
-            self._plane_friction[0] = floor.friction
-        if bounds is not None:
-            self.manipulator = m
-            self._mirror_manipulator()
-            self._set_bounds(bounds)
+        bounds = self._bounds(k, inv_mass, mass_share, vs, m)
+        n, dt = substeps_for(self.control_dt, bounds["dt_max"])
+        self._check_substeps(n, dt, bounds, m)
+        return material, m, bounds
 
     def _check_substeps(self, n: int, dt: float, bounds: dict | None = None,
                         manipulator: Manipulator | None = None) -> None:
