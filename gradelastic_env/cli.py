@@ -56,16 +56,16 @@ def _build_parser() -> argparse.ArgumentParser:
     play.add_argument("env_id", nargs="?", default="GradElastic/Push-v0",
                       help="a registered id (default GradElastic/Push-v0)")
     play.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                      help="a scene keyword, e.g. --set stiffness=20 (repeatable)")
+                      help="a scene keyword, e.g. --set young_modulus=8000 (repeatable)")
     play.add_argument("--seed", type=int, default=0)
     play.add_argument("--steps", type=_non_negative_int, default=None,
                       help="stop after this many steps (default: until the window closes)")
     bench = sub.add_parser(
         "bench",
         help="measure (perf: simulator speed; env: env steps/s; accuracy: error against run "
-        "time; stability: the stress sweep)",
+        "time; stability: the stress sweep; materials: sub-steps of SI materials)",
     )
-    bench.add_argument("what", choices=("perf", "env", "accuracy", "stability"))
+    bench.add_argument("what", choices=("perf", "env", "accuracy", "stability", "materials"))
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     bench.add_argument("--quick", action="store_true", help="smaller sizes and shorter runs")
     bench.add_argument("--out", metavar="DIR", default=None,
@@ -87,6 +87,10 @@ def _run_bench(args: argparse.Namespace) -> int:
         from .bench.stability import run_stability
 
         result = run_stability(quick=args.quick, log=log)
+    elif args.what == "materials":
+        from .bench.materials import run_materials
+
+        result = run_materials(args.quick, log)
     elif args.what == "perf":
         from .bench.perf import run_perf
 

@@ -291,8 +291,10 @@ def test_shape_targets_keyword_sets_the_family():
 
 def test_scene_keywords_reach_the_simulator():
     soft = gym.make("GradElastic/Push-v0").unwrapped
-    stiff = gym.make("GradElastic/Push-v0", stiffness=400.0).unwrapped
-    assert stiff.substeps > 5 * soft.substeps  # sub-steps grow like sqrt(stiffness)
+    stiff = gym.make("GradElastic/Push-v0", young_modulus=100 * soft.material.young_modulus)
+    assert stiff.unwrapped.substeps > 5 * soft.substeps  # sub-steps grow like sqrt(E)
+    raw = gym.make("GradElastic/Push-v0", stiffness=100 * soft.material.stiffness).unwrapped
+    assert raw.substeps == stiff.unwrapped.substeps
     star = gym.make("GradElastic/Shape-v0", shape="star", size=20, plastic_yield=0.1).unwrapped
     assert star.mesh.n_voxels < 400 and star.world.plasticity.yield_strain == 0.1
 

@@ -24,8 +24,9 @@ def ball(dim=2, size=16, stiffness=4.0):
 @pytest.mark.parametrize(
     "kwargs,driver",
     [
-        (dict(stiffness=1e9, control_dt=1.0), "the stiffest element for its mass"),
-        (dict(stiffness=1e9), "the stiffest element for its mass"),
+        (dict(young_modulus=1e9, control_dt=1.0), "the stiffest element for its mass"),
+        (dict(young_modulus=1e12), "the stiffest element for its mass"),
+        (dict(stiffness=1e12), "the stiffest element for its mass"),
         (dict(manipulator_speed=1000.0, control_dt=1.0), "the manipulator's max_speed=1000"),
     ],
 )
@@ -36,7 +37,7 @@ def test_a_scene_that_needs_too_many_substeps_refuses_at_construction(kwargs, dr
 
 
 def test_max_substeps_is_a_keyword_with_one_check():
-    env = gym.make("GradElastic/Push-v0", stiffness=1e9, max_substeps=10**8).unwrapped
+    env = gym.make("GradElastic/Push-v0", young_modulus=1e12, max_substeps=10**8).unwrapped
     assert env.world.max_substeps == 10**8 and env.substeps > DEFAULT_MAX_SUBSTEPS
     for bad in (0, 2.5, None, True):
         with pytest.raises(ValueError, match="max_substeps must be an integer >= 1"):

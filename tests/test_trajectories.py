@@ -7,7 +7,11 @@ rotations, sub-steps that follow the body's speed); the 3D world's part twice mo
 in issue 14: when the sphere began to meet every element face, not only the surface
 (the first 16 control steps kept their bits, the press then reaches interior faces),
 and when 3D self-contact became the default (the ball's elements keep their volume
-floors and its surface clear of itself).
+floors and its surface clear of itself). The env parts once more in issue 15, when the
+scenes' materials became SI (density 1050 and 1500 kg/m^3 with the stiffness scaled
+alike: the same dynamics to rounding, observations within 3e-8 of the former
+recording over its 140 steps, contact forces in N per metre, 1050 and 1500 times the
+former numbers; the 3D world's part unchanged).
 
 Re-record (only for an intended change of behaviour, saying so in the commit)::
 

@@ -103,6 +103,61 @@ def test_shape3d_is_bit_identical_to_sync_vector_env():
     sync.close()
 
 
+# every value a scene may draw (issue 15's randomize), around the scenes' defaults
+_RANDOMIZE_2D = {"young_modulus": [1000.0, 6000.0], "poisson_ratio": [0.0, 0.3],
+                 "density": [800.0, 1300.0], "table_friction": [0.3, 1.5],
+                 "manipulator_friction": [0.0, 0.6], "manipulator_radius": [0.04, 0.09]}
+_RANDOMIZE_3D = {**{k: v for k, v in _RANDOMIZE_2D.items() if k != "table_friction"},
+                 "floor_friction": [0.2, 0.9]}
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_randomized_push_is_bit_identical_to_sync_vector_env(mode):
+    """Each copy draws its own material, friction and radius at every reset (its own
+    sub-steps too), in one kernel call: the same bits as single envs."""
+    native, sync = _native_and_sync("GradElastic/Push-v0", mode, max_episode_steps=10,
+                                    goal_tolerance=0.5, randomize=_RANDOMIZE_2D)
+    _, info = native.reset(seed=7)
+    assert len(set(info["young_modulus"])) == N and len(set(info["substeps"])) > 1
+    seen = _run_both(native, sync, 35, diverge_at=5)
+    assert seen["terminated"] > 0 and seen["truncated"] > 0 and seen["diverged"] == 1
+    native.close()
+    sync.close()
+
+
+def test_randomized_shape_is_bit_identical_to_sync_vector_env():
+    ranges = {**_RANDOMIZE_2D, "young_modulus": [8000.0, 30000.0], "density": [1200, 1800],
+              "manipulator_radius": [0.08, 0.14]}
+    native, sync = _native_and_sync("GradElastic/Shape-v0", AutoresetMode.NEXT_STEP,
+                                    max_episode_steps=6, randomize=ranges)
+    seen = _run_both(native, sync, 14, seed=3)
+    assert seen["truncated"] > 0
+    native.close()
+    sync.close()
+
+
+def test_randomized_push3d_is_bit_identical_to_sync_vector_env():
+    """The 3D copies settle again on the table at a reset with a drawn material."""
+    ranges = {**_RANDOMIZE_3D, "young_modulus": [2500.0, 8000.0]}
+    native, sync = _native_and_sync("GradElastic/Push3D-v0", AutoresetMode.NEXT_STEP,
+                                    max_episode_steps=6, goal_tolerance=0.6, randomize=ranges)
+    seen = _run_both(native, sync, 14)
+    assert seen["truncated"] > 0
+    native.close()
+    sync.close()
+
+
+def test_randomized_shape3d_is_bit_identical_to_sync_vector_env():
+    ranges = {**_RANDOMIZE_3D, "young_modulus": [15000.0, 30000.0], "density": [1200, 1800],
+              "manipulator_radius": [0.08, 0.12]}
+    native, sync = _native_and_sync("GradElastic/Shape3D-v0", AutoresetMode.NEXT_STEP,
+                                    max_episode_steps=5, randomize=ranges)
+    seen = _run_both(native, sync, 12, seed=3)
+    assert seen["truncated"] > 0
+    native.close()
+    sync.close()
+
+
 def test_make_vec_gives_the_native_batch_and_sync_async_still_work():
     env = gym.make_vec("GradElastic/Push-v0", num_envs=4)
     assert isinstance(env, PushVectorEnv)

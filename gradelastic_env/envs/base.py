@@ -6,7 +6,10 @@ top-down scene (Push-v0, Shape-v0), and :mod:`~gradelastic_env.envs.tabletop3d`
 overrides its hooks (the world, the manipulator, the surface points, the frame) for
 the 3D scene on a table under gravity.
 
-Data flow: scene keywords -> mesh (``choose_mesh``) -> ``World`` -> this env.
+Data flow: scene keywords -> material (``scene_material``: SI values onto the model's)
+-> mesh (``choose_mesh``) -> ``World`` -> this env; ``randomize`` draws at every reset
+(:mod:`~gradelastic_env.envs.randomize`) go to the world through
+:meth:`World.set_material` and :meth:`World.set_contact`.
 Physics state and stepping live in :class:`gradelastic_env.sim.world.World`; this
 module never touches the kernels.
 """
@@ -25,7 +28,8 @@ from gymnasium.vector import AutoresetMode
 from ..sim.checks import ParameterError
 from ..sim.world import HalfPlane, Manipulator, Plasticity, SimulationDiverged, World
 from .features import drive, fill_observations, nearest_gaps, weighted_means
-from .scene import MeshChoice, choose_mesh, resolve_scene
+from .randomize import MATERIAL_KEYS, check_ranges, corners, draw
+from .scene import MeshChoice, SceneMaterial, choose_mesh, resolve_scene, scene_material
 
 __all__ = ["TabletopEnv"]
 
@@ -36,10 +40,12 @@ COMMON_KEYWORDS = (
     "shape",
     "size",
     "body_diameter",
-    "stiffness",
+    "young_modulus",
+    "poisson_ratio",
     "density",
-    "damping",
+    "stiffness",
     "volume_stiffness",
+    "damping",
     "table_friction",
     "control_dt",
     "max_substeps",
@@ -50,6 +56,7 @@ COMMON_KEYWORDS = (
     "max_level",
     "element_budget",
     "arena_half_size",
+    "randomize",
     "render_width",
     "render_height",
 )
@@ -86,6 +93,12 @@ class TabletopEnv(gym.Env):
     plastic = False
     dim = 2  # of the body
     action_dim = 2  # the manipulator's velocity command
+    # what the randomize keyword may draw (envs.randomize)
+    randomize_keys = ("young_modulus", "poisson_ratio", "density", "table_friction",
+                      "manipulator_friction", "manipulator_radius")
+    # the contact values of a draw: World.set_contact's keywords
+    contact_keys = ("table_friction", "floor_friction", "manipulator_friction",
+                    "manipulator_radius")
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -97,6 +110,19 @@ class TabletopEnv(gym.Env):
         cfg = resolve_scene(self.scene_name, self.scene_keywords + self.task_keywords, kwargs,
                             caller=f"{type(self).__name__}.__init__()")
         self.config = cfg
+        # the body's material (SI, or the model's own values: scene_material), and what
+        # randomize draws at every reset (envs.randomize)
+        self.material: SceneMaterial = scene_material(cfg, set(kwargs), self.dim)
+        self._base_material = self.material
+        self._ranges = check_ranges(cfg["randomize"], self.randomize_keys)
+        if self.material.raw:
+            for key in ("young_modulus", "poisson_ratio"):
+                if key in self._ranges:
+                    raise ValueError(
+                        f"randomize[{key!r}] draws an SI material, but stiffness or "
+                        "volume_stiffness give the model's own values: draw them from "
+                        "young_modulus and poisson_ratio instead (or drop the key)")
+        self._drawn: dict[str, float] = {}
         manipulator = _renamed(Manipulator, MANIPULATOR_KEYWORDS, radius=cfg["manipulator_radius"],
                                position=(0.0,) * self.dim, max_speed=cfg["manipulator_speed"],
                                friction=cfg["manipulator_friction"],
@@ -106,12 +132,16 @@ class TabletopEnv(gym.Env):
             plasticity = _renamed(Plasticity, PLASTICITY_KEYWORDS, yield_strain=cfg["plastic_yield"],
                                   creep=cfg["plastic_creep"], cap=cfg["plastic_cap"])
         half = cfg["arena_half_size"]
-        if cfg["body_diameter"] + 4 * cfg["manipulator_radius"] >= 2 * half:
-            raise ValueError(
-                "body_diameter + 4 * manipulator_radius must be smaller than the arena "
-                f"(2 * arena_half_size = {2 * half}), got body_diameter={cfg['body_diameter']}, "
-                f"manipulator_radius={cfg['manipulator_radius']}"
-            )
+        radii = [("manipulator_radius", cfg["manipulator_radius"])]
+        if "manipulator_radius" in self._ranges:
+            radii.append(("randomize['manipulator_radius']",
+                          self._ranges["manipulator_radius"][1]))
+        for name, radius in radii:
+            if cfg["body_diameter"] + 4 * radius >= 2 * half:
+                raise ValueError(
+                    f"body_diameter + 4 * {name} must be smaller than the arena "
+                    f"(2 * arena_half_size = {2 * half}), got body_diameter="
+                    f"{cfg['body_diameter']}, {name}={radius}")
         self.mesh_choice: MeshChoice = choose_mesh(
             cfg["shape"],
             cfg["size"],
@@ -120,8 +150,8 @@ class TabletopEnv(gym.Env):
             cfg["element_budget"],
             dim=self.dim,
             body_diameter=cfg["body_diameter"],
-            density=cfg["density"],
-            stiffness=cfg["stiffness"],
+            density=self.material.density,
+            stiffness=self.material.stiffness,
         )
         mesh = self.mesh_choice.mesh
         self.mesh = mesh
@@ -135,6 +165,7 @@ class TabletopEnv(gym.Env):
         self._arena_limit = half - cfg["manipulator_radius"]  # the circle's centre stays within
         self._dt = cfg["control_dt"]
         self.world = self._build_world(cfg, mesh, manipulator, plasticity)
+        self._check_stiffest_draw()
         # the sub-steps the stability bound asks for; a step of a fast body takes more
         # (info["substeps"] is the last step's own count)
         self.substeps, self.substep_dt = self.world.substeps_for(self._dt)
@@ -175,12 +206,49 @@ class TabletopEnv(gym.Env):
             walls=walls,
             table_friction=cfg["table_friction"],
             damping=cfg["damping"],
-            volume_stiffness=cfg["volume_stiffness"],
+            volume_stiffness=self.material.volume_stiffness,
             plasticity=plasticity,
             control_dt=self._dt,
             manipulator=manipulator,
             max_substeps=cfg["max_substeps"],
         )
+
+    def _check_stiffest_draw(self) -> None:
+        """Refuse ``randomize`` ranges of which a corner (the low or high end of each
+        of the material's and the radius' ranges) needs more than ``max_substeps``
+        sub-steps per env step: it would fail at some reset, not here."""
+        keys = MATERIAL_KEYS + ("manipulator_radius",)
+        if not any(k in self._ranges for k in keys):
+            return
+        for corner in corners(self._ranges, keys):
+            m = self._base_material.drawn(self.dim, corner.get("young_modulus"),
+                                          corner.get("poisson_ratio"), corner.get("density"))
+            try:
+                self.world.substeps_with(density=m.density, stiffness=m.stiffness,
+                                         volume_stiffness=m.volume_stiffness,
+                                         manipulator_radius=corner.get("manipulator_radius"))
+            except ValueError as exc:
+                where = ", ".join(f"{k}={v:g}" for k, v in corner.items())
+                raise ValueError(f"randomize reaches {where}, where {exc}") from None
+
+    def _apply_draw(self, values: dict[str, float]) -> None:
+        """Set a reset's drawn values (:mod:`~gradelastic_env.envs.randomize`) on the
+        world and the env: the material, the friction, the manipulator's radius."""
+        if any(k in values for k in MATERIAL_KEYS):
+            self.material = self._base_material.drawn(
+                self.dim, values.get("young_modulus"), values.get("poisson_ratio"),
+                values.get("density"))
+            self.world.set_material(density=self.material.density,
+                                    stiffness=self.material.stiffness,
+                                    volume_stiffness=self.material.volume_stiffness)
+        contact = {k: values[k] for k in self.contact_keys if k in values}
+        if contact:
+            self.world.set_contact(**contact)
+        if "manipulator_radius" in values:
+            self._radius = values["manipulator_radius"]
+            self._arena_limit = self._half - self._radius
+            self._drive_low, self._drive_high = self._drive_box()
+        self.substeps, self.substep_dt = self.world.substeps_for(self._dt)
 
     def _surface_points(self) -> np.ndarray:
         """The surface vertices the observation lists: every one, in loop order (outer
@@ -232,8 +300,8 @@ class TabletopEnv(gym.Env):
     def manipulator_gap(self) -> float:
         """Distance from the circle's rim to the nearest surface vertex (0 in contact)."""
         return float(nearest_gaps(self.world.positions[None], self._surface,
-                                  self.world.manipulator_position[None], self._radius,
-                                  self.gap_axes)[0])
+                                  self.world.manipulator_position[None],
+                                  np.full(1, self._radius), self.gap_axes)[0])
 
     def _place(self, body_centre: np.ndarray, manipulator: np.ndarray) -> None:
         self.world.reset()
@@ -278,12 +346,16 @@ class TabletopEnv(gym.Env):
             "substeps": self._last_substeps,
             "contact_force": self._contact_force.copy(),
             "diverged": self._diverged,
+            **self._drawn,
         }
 
     # --- Gymnasium API ---------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if self._ranges:
+            self._drawn = draw(self._ranges, self.np_random)
+            self._apply_draw(self._drawn)
         self._contact_force[:] = 0.0
         self._diverged = False
         self._last_substeps = self.substeps

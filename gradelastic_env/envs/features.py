@@ -34,9 +34,10 @@ def weighted_means(weights, x):
 
 @njit(cache=True)
 def nearest_gaps(x, surface, centers, radius, axes):
-    """Distance from the manipulator's rim to the nearest of the ``surface`` vertices
-    per copy (0 in contact): ``(N,)``, measured over the first ``axes`` coordinates
-    (a circle's plane, or a vertical cylinder's horizontal plane: 2; a sphere: 3)."""
+    """Distance from the manipulator's rim (its ``radius (N,)`` per copy) to the nearest
+    of the ``surface`` vertices per copy (0 in contact): ``(N,)``, measured over the
+    first ``axes`` coordinates (a circle's plane, or a vertical cylinder's horizontal
+    plane: 2; a sphere: 3)."""
     n = x.shape[0]
     out = np.empty(n)
     for c in range(n):
@@ -48,7 +49,7 @@ def nearest_gaps(x, surface, centers, radius, axes):
                 r2 += delta * delta
             if r2 < best:
                 best = r2
-        out[c] = max(math.sqrt(best) - radius, 0.0)
+        out[c] = max(math.sqrt(best) - radius[c], 0.0)
     return out
 
 
@@ -103,8 +104,8 @@ def drive(centers, actions, speed: float, control_dt: float, low, high) -> np.nd
     """The manipulator's velocity ``(N, d)`` for each copy's action ``(N, k)`` (already
     in ``[-1, 1]``, ``k <= d``: the first ``k`` coordinates are driven, the others keep
     still, e.g. a cylinder's height): toward ``center + action · speed · control_dt``,
-    clamped to the box ``[low, high]`` (``(k,)`` each) so the manipulator stays inside
-    the arena and reaches the clamped point exactly."""
+    clamped to the box ``[low, high]`` (``(k,)`` each, or ``(N, k)``: per copy) so the
+    manipulator stays inside the arena and reaches the clamped point exactly."""
     k = actions.shape[1]
     target = centers.copy()
     target[:, :k] = np.clip(centers[:, :k] + actions * speed * control_dt, low, high)

@@ -84,24 +84,39 @@ class PushEnv(TabletopEnv):
     ``TypeError`` (Python's wording), a bad value ``ValueError`` naming the keyword and
     the allowed values:
 
+    SI units throughout: metres, seconds, Pa, kg/m³. The body is a slab in plane
+    strain, per metre of thickness (its density and forces per metre).
+
     - ``shape`` (``"ball"``): a primitive (``ball``, ``box``, ``ring``, ``lshape``,
       ``star``) or a ``.png`` / ``.npy`` mask path; ``size`` voxels across;
-    - ``body_diameter``: the body's size in world units;
-    - ``stiffness``, ``density``, ``damping``, ``volume_stiffness`` (``>= 0``, 0:
-      off; the stiffness of each element's volume energy relative to its shape
-      stiffness; not a Poisson ratio): the material (stiffer costs sub-steps,
-      never stability);
-    - ``table_friction`` (deceleration ``mu g`` of the table), ``control_dt``;
-    - ``manipulator_radius``, ``manipulator_speed``, ``manipulator_friction``;
+    - ``body_diameter``: the body's size [m] (the voxel grid's longest side);
+    - ``young_modulus`` [Pa] (2100: a soft gel), ``poisson_ratio`` (in ``[0, 0.49]``;
+      0: no volume energy, the fastest), ``density`` [kg/m³] (1050): the material,
+      mapped onto the model by a measured calibration
+      (:func:`gradelastic_env.sim.materials.model_parameters`; stiffer costs
+      sub-steps, never stability: see the README's material table);
+    - ``stiffness`` [Pa], ``volume_stiffness`` (``>= 0``): expert keywords, the
+      model's own values (``null`` by default: those ``young_modulus`` and
+      ``poisson_ratio`` map to), not to be given together with those two;
+    - ``damping`` [1/s] of the non-rigid motion;
+    - ``table_friction`` (deceleration ``mu g`` of the table [m/s²]), ``control_dt``;
+    - ``manipulator_radius`` [m], ``manipulator_speed`` [m/s], ``manipulator_friction``;
     - ``grade``, ``max_level``: the gradational mesh; ``element_budget``: pick
       the most accurate mesh with at most that many elements instead;
-    - ``arena_half_size``, ``goal_tolerance``, ``render_width``, ``render_height``;
+    - ``arena_half_size`` [m], ``goal_tolerance`` [m], ``render_width``,
+      ``render_height``;
+    - ``randomize``: ranges ``{key: [low, high]}`` of ``young_modulus``,
+      ``poisson_ratio``, ``density``, ``table_friction``, ``manipulator_friction``,
+      ``manipulator_radius``, drawn uniformly at every reset from the env's generator
+      (:mod:`gradelastic_env.envs.randomize`);
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
 
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``
-    (force on the circle), ``diverged``, ``is_success``, ``distance`` and the
-    reward terms: numbers and arrays only. The mesh and how it was chosen are in
-    ``repr(env.unwrapped)`` and ``env.unwrapped.mesh_choice``.
+    (force on the circle [N per metre]), ``diverged``, ``is_success``, ``distance``,
+    the reward terms and, with ``randomize``, the drawn values under their keyword
+    names: numbers and arrays only. The mesh and how it was chosen are in
+    ``repr(env.unwrapped)`` and ``env.unwrapped.mesh_choice``; the episode's material
+    in ``env.unwrapped.material``.
 
     ## Version History
 
@@ -110,7 +125,11 @@ class PushEnv(TabletopEnv):
       left ``info`` for ``repr``; ``max_substeps`` bounds the sub-steps of a step,
       which follow the body's speed (``info["substeps"]`` is the step's own);
       ``gymnasium.make_vec`` gives the native batch (``PushVectorEnv``, the same bits
-      as a ``SyncVectorEnv`` of this env).
+      as a ``SyncVectorEnv`` of this env); SI materials (``young_modulus``,
+      ``poisson_ratio``, ``density`` in kg/m³; the former ``stiffness`` 4 at
+      ``density`` 1 is ``young_modulus`` 2100 at 1050, the same dynamics to
+      rounding; ``stiffness`` and ``volume_stiffness`` became expert keywords) and
+      ``randomize``.
     """
 
     scene_name = "push"

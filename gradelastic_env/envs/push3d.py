@@ -84,9 +84,10 @@ class Push3DEnv(Tabletop3DEnv, PushEnv):
     raises ``TypeError``, a bad value ``ValueError`` naming the keyword:
 
     - ``shape`` (``"ball"``): a primitive (``ball``, ``box``, ...) or a ``.npy``
-      volume path; ``size`` voxels across; ``body_diameter`` its size in world units;
-    - ``stiffness``, ``density``, ``damping``, ``volume_stiffness``: the material, as
-      in Push-v0;
+      volume path; ``size`` voxels across; ``body_diameter`` its size [m];
+    - ``young_modulus`` [Pa] (3500: a soft gel), ``poisson_ratio`` (0), ``density``
+      [kg/m³] (1050), ``stiffness``, ``volume_stiffness``, ``damping``: the
+      material, as in Push-v0;
     - ``gravity`` (its magnitude, ``>= 0``, pointing down ``-z``), ``floor_friction``
       (Coulomb μ of the table), ``drag`` (linear drag rate [1/s] on every vertex);
     - ``control_dt``, ``max_substeps``;
@@ -96,17 +97,21 @@ class Push3DEnv(Tabletop3DEnv, PushEnv):
     - ``surface_points``: how many surface vertices the observation holds (``null``:
       every one);
     - ``arena_half_size``, ``goal_tolerance``;
+    - ``randomize``: as in Push-v0, with ``floor_friction`` in place of
+      ``table_friction``; a reset that draws a material or a floor friction lets
+      the body settle on the table again (3 s simulated: ~0.1 s of wall time);
     - ``render_width``, ``render_height``, ``camera`` (see
       :class:`~gradelastic_env.envs.render3d.Camera`): the frames;
     - ``render_mode``: ``None``, ``"rgb_array"``, ``"depth_array"`` or ``"human"``.
 
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force`` (the
-    force on the cylinder, 3 components), ``diverged``, ``is_success``, ``distance``
-    and the reward terms.
+    force on the cylinder [N], 3 components), ``diverged``, ``is_success``,
+    ``distance``, the reward terms and the ``randomize`` draws.
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. Since: SI materials (the former ``stiffness`` 10 at
+      ``density`` 1 is ``young_modulus`` 3500 at 1050) and ``randomize``.
     """
 
     scene_name = "push3d"

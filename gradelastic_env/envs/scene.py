@@ -21,11 +21,14 @@ import yaml
 
 from ..sim import checks
 from ..sim.checks import ParameterError
+from ..sim.materials import material_moduli, model_parameters
 from ..sim.mesh import Mesh, build_mesh
 from ..sim.voxels import SHAPES, VoxelError, load_voxels, make_shape
 
 __all__ = [
     "SCENE_PACKAGE",
+    "SceneMaterial",
+    "scene_material",
     "scene_names",
     "SceneError",
     "load_scene_defaults",
@@ -84,6 +87,61 @@ SCENE_CHECKS = {
     "render_width": _at_least(16),
     "render_height": _at_least(16),
 }
+
+
+@dataclass(frozen=True)
+class SceneMaterial:
+    """A scene's body material: ``young_modulus`` [Pa], ``poisson_ratio`` (2D: plane
+    strain), ``density`` [kg/m³, 2D per metre of thickness], and the model's own values
+    they map to (:func:`gradelastic_env.sim.materials.model_parameters`): the mesh's
+    ``stiffness`` and the world's ``volume_stiffness``. ``raw``: the scene gave the
+    model's values itself (``stiffness`` / ``volume_stiffness`` keywords), and the SI
+    values are what they amount to (:func:`~gradelastic_env.sim.materials.material_moduli`)."""
+
+    young_modulus: float
+    poisson_ratio: float
+    density: float
+    stiffness: float
+    volume_stiffness: float
+    raw: bool = False
+
+    def drawn(self, dim: int, young_modulus: float | None = None,
+              poisson_ratio: float | None = None, density: float | None = None
+              ) -> SceneMaterial:
+        """This material with some SI values replaced (``None`` keeps one); a raw
+        material takes only another density."""
+        density = self.density if density is None else density
+        if self.raw:
+            return SceneMaterial(self.young_modulus, self.poisson_ratio, density,
+                                 self.stiffness, self.volume_stiffness, True)
+        E = self.young_modulus if young_modulus is None else young_modulus
+        nu = self.poisson_ratio if poisson_ratio is None else poisson_ratio
+        return SceneMaterial(E, nu, density, *model_parameters(E, nu, dim))
+
+
+def scene_material(cfg: dict[str, Any], explicit, dim: int) -> SceneMaterial:
+    """The body's material of a resolved scene (``cfg``; ``explicit``: the keywords the
+    caller passed). ``young_modulus`` and ``poisson_ratio`` map onto the model; the
+    expert keywords ``stiffness`` and ``volume_stiffness`` (``null`` by default: the
+    model's own values, in Pa and relative to the shape stiffness) replace what they
+    map to, and may not be passed together with them."""
+    raw = [k for k in ("stiffness", "volume_stiffness") if cfg[k] is not None]
+    si = [k for k in ("young_modulus", "poisson_ratio") if k in explicit]
+    if raw and si:
+        raise ValueError(
+            f"{si[0]} and {raw[0]} were both given: stiffness and volume_stiffness are the "
+            "model's own values, which young_modulus and poisson_ratio map to "
+            "(gradelastic_env.sim.materials.model_parameters); pass one pair or the other")
+    E, nu = cfg["young_modulus"], cfg["poisson_ratio"]
+    stiffness, volume_stiffness = model_parameters(E, nu, dim)  # checks E and nu
+    if not raw:
+        return SceneMaterial(float(E), float(nu), cfg["density"], stiffness, volume_stiffness)
+    if cfg["stiffness"] is not None:
+        stiffness = checks.positive("stiffness", cfg["stiffness"])
+    if cfg["volume_stiffness"] is not None:
+        volume_stiffness = checks.non_negative("volume_stiffness", cfg["volume_stiffness"])
+    E, nu = material_moduli(stiffness, volume_stiffness, dim)
+    return SceneMaterial(E, nu, cfg["density"], stiffness, volume_stiffness, True)
 
 
 def scene_names() -> list[str]:

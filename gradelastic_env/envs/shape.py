@@ -203,10 +203,11 @@ class ShapeEnv(IouTask, TabletopEnv):
     ## Arguments
 
     As for ``GradElastic/Push-v0`` (``shape``, ``size``, ``body_diameter``,
-    ``stiffness``, ``density``, ``damping``, ``volume_stiffness``, ``table_friction``,
-    ``control_dt``, ``manipulator_radius``, ``manipulator_speed``,
+    ``young_modulus`` (15000 Pa: a soft clay paste), ``poisson_ratio`` (0),
+    ``density`` (1500 kg/m³), ``stiffness``, ``volume_stiffness``, ``damping``,
+    ``table_friction``, ``control_dt``, ``manipulator_radius``, ``manipulator_speed``,
     ``manipulator_friction``, ``grade``, ``max_level``, ``element_budget``,
-    ``arena_half_size``, ``render_width``, ``render_height``), plus
+    ``arena_half_size``, ``randomize``, ``render_width``, ``render_height``), plus
     ``plastic_yield`` (strain at which creep starts), ``plastic_creep`` (creep
     rate, 1/s), ``plastic_cap`` (largest relative change of an element's rest
     shape), ``success_threshold`` (an IoU in ``(0, 1]``) and ``targets`` (a
@@ -216,8 +217,9 @@ class ShapeEnv(IouTask, TabletopEnv):
     raises ``TypeError``, a bad value ``ValueError`` naming the keyword.
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``,
     ``diverged``, ``is_success``, ``iou``, ``target_index`` (the drawn target's index
-    in ``targets``; its name is ``env.unwrapped.target_kind``) and the reward terms:
-    numbers and arrays only, so vector envs and other frameworks can batch them.
+    in ``targets``; its name is ``env.unwrapped.target_kind``), the reward terms and
+    the ``randomize`` draws: numbers and arrays only, so vector envs and other
+    frameworks can batch them.
 
     ## Version History
 
@@ -225,8 +227,9 @@ class ShapeEnv(IouTask, TabletopEnv):
       family also held ``ellipse_1.4`` and ``squeeze_0.7``). Since: ``poisson``, a
       goal blend that added energy, was replaced by ``volume_stiffness``, a volume
       energy; ``info["target"]`` (a name) became ``info["target_index"]``;
-      ``max_substeps`` and the native ``gymnasium.make_vec`` batch
-      (``ShapeVectorEnv``) as in Push-v0.
+      ``max_substeps``, the native ``gymnasium.make_vec`` batch
+      (``ShapeVectorEnv``), SI materials (the former ``stiffness`` 20 at ``density``
+      1 is ``young_modulus`` 15000 at 1500) and ``randomize`` as in Push-v0.
     """
 
     scene_name = "shape"

@@ -153,18 +153,21 @@ class Shape3DEnv(IouTask, Tabletop3DEnv):
 
     ## Arguments
 
-    As for ``GradElastic/Push3D-v0`` (without ``goal_tolerance``; the manipulator is
-    the sphere, smooth by default: ``manipulator_friction = 0``), plus
+    As for ``GradElastic/Push3D-v0`` (without ``goal_tolerance``; the material a soft
+    clay paste, ``young_modulus`` 20000 Pa at ``density`` 1500 kg/m³; the manipulator
+    is the sphere, smooth by default: ``manipulator_friction = 0``), plus
     ``plastic_yield``, ``plastic_creep``, ``plastic_cap`` (as in Shape-v0),
     ``success_threshold`` (an IoU in ``(0, 1]``) and ``targets`` (a list of target
     kinds); defaults from ``gradelastic_env/envs/scenes/shape3d.yaml``.
     ``info`` holds ``elements``, ``vertices``, ``substeps``, ``contact_force``,
-    ``diverged``, ``is_success``, ``iou``, ``target_index`` and the reward terms.
+    ``diverged``, ``is_success``, ``iou``, ``target_index``, the reward terms and the
+    ``randomize`` draws (the targets are the default material's pressed shapes).
     :class:`ScriptedPress` is the reference policy (the target's own press).
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. Since: SI materials (the former ``stiffness`` 40 at
+      ``density`` 1 is ``young_modulus`` 20000 at 1500) and ``randomize``.
     """
 
     scene_name = "shape3d"

@@ -10,7 +10,8 @@ observed surface points, the start, the frame); the task classes mix it in befor
 
 The body comes to rest on the table once, at construction (its sag under gravity and,
 for clay, the creep that goes with it), and every episode starts from that state,
-moved in the table's plane: a reset costs no settling steps.
+moved in the table's plane: a reset costs no settling steps (unless ``randomize``
+draws the episode a material or a table friction: then it settles again).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from ..sim.faces import surface_triangles
 from ..sim.world import HalfPlane, Manipulator, Plasticity, World
 from .base import COMMON_KEYWORDS, WALL_FRICTION, TabletopEnv
 from .features import farthest_points
+from .randomize import MATERIAL_KEYS
 
 __all__ = ["Tabletop3DEnv", "KEYWORDS_3D"]
 
@@ -55,6 +57,8 @@ class Tabletop3DEnv(TabletopEnv):
     dim = 3
     manipulator_shape = "cylinder"  # or "sphere" (Manipulator.shape "ball" in 3D)
     action_dim = 2
+    randomize_keys = ("young_modulus", "poisson_ratio", "density", "floor_friction",
+                      "manipulator_friction", "manipulator_radius")
 
     @property
     def gap_axes(self) -> int:
@@ -98,7 +102,7 @@ class Tabletop3DEnv(TabletopEnv):
                 walls=walls,
                 table_drag=cfg["drag"],
                 damping=cfg["damping"],
-                volume_stiffness=cfg["volume_stiffness"],
+                volume_stiffness=self.material.volume_stiffness,
                 plasticity=plasticity,
                 control_dt=self._dt,
                 manipulator=manipulator,
@@ -130,6 +134,13 @@ class Tabletop3DEnv(TabletopEnv):
     def _ceiling(self) -> float:
         """The highest the sphere's centre may go."""
         return 2.0 * float(np.ptp(np.asarray(self.mesh.rest_positions)[:, 2])) + self._radius
+
+    def _apply_draw(self, values: dict[str, float]) -> None:
+        """As the 2D scene's; a drawn material or table friction changes how the body
+        rests on the table, so it settles again (``SETTLE_TIME`` of simulated time)."""
+        super()._apply_draw(values)
+        if any(k in values for k in MATERIAL_KEYS + ("floor_friction",)):
+            self._settle()
 
     # --- the start -------------------------------------------------------------------
 

@@ -76,8 +76,8 @@ class TabletopVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         e = self.envs[0]
         self._surface, self._mass_fraction = e._surface, e._mass_fraction
-        self._half, self._speed, self._dt, self._radius = e._half, e._speed, e._dt, e._radius
-        self._drive_low, self._drive_high, self._gap_axes = e._drive_low, e._drive_high, e.gap_axes
+        self._half, self._speed, self._dt = e._half, e._speed, e._dt
+        self._gap_axes = e.gap_axes
         self._action_dim = e.action_dim
         self._max_speed = float(template.world.manipulator.max_speed)
         n = self.num_envs
@@ -86,6 +86,13 @@ class TabletopVectorEnv(VectorEnv):
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._ended = np.zeros(n, dtype=np.bool_)  # terminated or truncated in the last step
         self._mesh_counts = {"elements": e.mesh.n_elements, "vertices": e.mesh.n_vertices}
+        # per copy, set at its reset (randomize may draw each copy's own): the
+        # manipulator's radius and drive box, and the drawn values (its info)
+        self._radii = np.full(n, e._radius)
+        self._drive_low = np.tile(e._drive_low, (n, 1))
+        self._drive_high = np.tile(e._drive_high, (n, 1))
+        self._drawn_keys = tuple(e._ranges)
+        self._drawn = np.zeros((n, len(self._drawn_keys)))
 
     # --- for subclasses ------------------------------------------------------------------
 
@@ -141,8 +148,13 @@ class TabletopVectorEnv(VectorEnv):
         return self._obs.copy(), infos
 
     def _reset_copy(self, c: int, infos: dict, **kwargs) -> dict:
-        self._obs[c], info = self.envs[c].reset(**kwargs)
-        self._substeps[c] = self.envs[c]._last_substeps
+        e = self.envs[c]
+        self._obs[c], info = e.reset(**kwargs)
+        self._substeps[c] = e._last_substeps
+        self._radii[c] = e._radius
+        self._drive_low[c], self._drive_high[c] = e._drive_low, e._drive_high
+        for j, key in enumerate(self._drawn_keys):
+            self._drawn[c, j] = e._drawn[key]
         self._elapsed[c] = 0
         self._ended[c] = False
         self._after_reset(c)
@@ -185,6 +197,7 @@ class TabletopVectorEnv(VectorEnv):
             "substeps": self._substeps.copy(),
             "contact_force": contact_force,
             "diverged": diverged.copy(),
+            **{key: self._drawn[:, j].copy() for j, key in enumerate(self._drawn_keys)},
             **terms,
             "is_success": success.copy(),
         }
@@ -319,7 +332,7 @@ class PushVectorEnv(TabletopVectorEnv):
         batch = self.batch
         distance = goal_distances(centres, self._goals)
         gaps = nearest_gaps(batch.positions, self._surface, batch.manipulator_positions,
-                            self._radius, self._gap_axes)
+                            self._radii, self._gap_axes)
         reward, success, terms = PushEnv.task_terms(distance, self._distances, gaps, self._half,
                                                     self._tolerance)
         self._distances[stepped] = distance[stepped]

@@ -3,10 +3,14 @@
 shape: ball
 size: 16
 body_diameter: 0.4
-stiffness: 20.0     # firm clay: a press squeezes the whole body (at 4 the circle cuts through it)
-density: 1.0
+# a soft clay paste: a press squeezes the whole body (at a fifth of it the circle cuts
+# through); poisson_ratio 0 keeps the env fast (the plastic creep keeps the area)
+young_modulus: 15000.0   # [Pa]
+poisson_ratio: 0.0
+density: 1500.0          # [kg/m^3] (per metre of thickness)
+stiffness: null
+volume_stiffness: null
 damping: 4.0
-volume_stiffness: 0.0
 table_friction: 1.0
 control_dt: 0.05
 max_substeps: 10000      # most sub-steps per env step (a stiffer or faster scene refuses)
@@ -17,6 +21,7 @@ grade: 0
 max_level: null
 element_budget: null
 arena_half_size: 1.0
+randomize: {}
 plastic_yield: 0.01      # strain at which the rest shape starts to creep (low: the squeeze stays)
 plastic_creep: 20.0      # creep rate [1/s] past the yield
 plastic_cap: 0.8         # largest relative change of an element's rest shape

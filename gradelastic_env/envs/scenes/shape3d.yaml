@@ -3,10 +3,14 @@
 shape: ball
 size: 8
 body_diameter: 0.4
-stiffness: 40.0          # firm clay: it holds its own weight below the yield
-density: 1.0
+# a soft clay paste, firmer than Shape-v0's: it holds its own weight below the yield;
+# poisson_ratio 0 keeps the env fast (the plastic creep keeps the volume)
+young_modulus: 20000.0   # [Pa]
+poisson_ratio: 0.0
+density: 1500.0          # [kg/m^3]
+stiffness: null
+volume_stiffness: null
 damping: 4.0
-volume_stiffness: 0.0
 gravity: 1.0
 floor_friction: 0.5
 drag: 1.0
@@ -19,6 +23,7 @@ grade: 0
 max_level: null
 element_budget: null
 arena_half_size: 1.0
+randomize: {}
 surface_points: 64
 plastic_yield: 0.08      # strain at which the rest shape starts to creep (above the sag under its weight)
 plastic_creep: 20.0      # creep rate [1/s] past the yield
