@@ -1,5 +1,5 @@
 # PPO on GradElastic/Shape-v0 (defaults of gradelastic_env/envs/scenes/shape.yaml: a firm
-# clay disk, stiffness 20, pressed by a broad circle, radius 0.12; one-sided
+# clay disk (young_modulus 15 kPa at 1500 kg/m^3), pressed by a broad circle, radius 0.12; one-sided
 # targets flat_0.4 / flat_0.5 / dent_0.7 / dent_0.9 at a random orientation,
 # success at IoU 0.88). 40 elements is the default mesh (size-16 ball, 64 surface
 # vertices, 13 sub-steps per control step, ~0.26 ms per env step). The
