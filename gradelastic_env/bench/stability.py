@@ -138,6 +138,17 @@ def _result(name, group, finite, energy_rel, bound, substeps, recovery, applies,
     }
 
 
+def _manipulator_enclosed(mesh) -> Callable:
+    """``enclosed(x, point)``: whether ``point`` (the circle's or sphere's centre, a point
+    of the cylinder's axis) is inside the outline (2D) or closed surface (3D) of the
+    body at positions ``x``."""
+    if mesh.dim == 2:
+        edges = np.asarray(mesh.surface_edges)
+        return lambda x, point: centre_inside(x, edges, point)
+    triangles = surface_triangles(mesh.surface_faces)
+    return lambda x, point: centre_inside_3d(x, triangles, point)
+
+
 def _run_world(world: World, X, body, max_time, control_dt, energy_ref, drive=None,
                confirm=0.5, settle_from=0.0):
     """Step ``world`` up to ``max_time``; stop once the shape has stayed within 1% for
@@ -150,8 +161,7 @@ def _run_world(world: World, X, body, max_time, control_dt, energy_ref, drive=No
     substeps = 0
     dev = shape_deviation(world.positions, X, body)
     finite, note = True, ""
-    edges = np.asarray(world.mesh.surface_edges)
-    triangles = surface_triangles(world.mesh.surface_faces) if world.dim == 3 else None
+    enclosed = _manipulator_enclosed(world.mesh)
     inside = []
     while t < max_time - 1e-12:
         if drive is not None:
@@ -169,10 +179,8 @@ def _run_world(world: World, X, body, max_time, control_dt, energy_ref, drive=No
             finite, note = False, f"non-finite state at t={t:.4g}"
             break
         e_max = max(e_max, e)
-        if world.manipulator is not None and (
-                centre_inside(world.positions, edges, world.manipulator_position)
-                if world.dim == 2 else
-                centre_inside_3d(world.positions, triangles, world.manipulator_position)):
+        if world.manipulator is not None and enclosed(world.positions,
+                                                      world.manipulator_position):
             inside.append(t)
         dev = shape_deviation(world.positions, X, body)
         if dev <= RECOVERY_TOL and t >= settle_from:
@@ -332,19 +340,14 @@ def thrown_case(name: str, group: str, *, dim: int = 2, voxels_per_second: float
     v[:, 0] = speed
     world.set_positions(X, v)
     surface = np.asarray(mesh.surface_vertices)
-    if dim == 2:
-        edges = np.asarray(mesh.surface_edges)
-        enclosed = lambda x: centre_inside(x, edges, centre)  # noqa: E731
-    else:
-        triangles = surface_triangles(mesh.surface_faces)
-        enclosed = lambda x: centre_inside_3d(x, triangles, centre)  # noqa: E731
+    enclosed = _manipulator_enclosed(mesh)
     inside = [0, 0]  # steps with a surface vertex inside the circle, with it enclosed
 
     def drive(w, t):  # called before each step: look at the state the last one left
         x = np.asarray(w.positions)
         gap = np.linalg.norm(x[surface] - centre, axis=1)
         inside[0] += int(np.any(gap < radius * (1.0 - 1e-6)))
-        inside[1] += int(enclosed(x))
+        inside[1] += int(enclosed(x, centre))
 
     e0 = world.kinetic_energy()
     wall_t = time.perf_counter()
@@ -402,12 +405,12 @@ def env_case(env_id: str, steps: int, seed: int = 0, energy_every: int = 10, **k
     substeps = int(info["substeps"])
     diverged = 0
     episodes = 1
-    edges = np.asarray(base.mesh.surface_edges)
+    enclosed = _manipulator_enclosed(base.mesh)
     inside = 0
     first_inside = None
     start = time.perf_counter()
     for k in range(steps):
-        action = rng.uniform(-1.0, 1.0, 2).astype(np.float32)
+        action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         if info["diverged"]:
             diverged += 1
@@ -422,7 +425,7 @@ def env_case(env_id: str, steps: int, seed: int = 0, energy_every: int = 10, **k
             if not math.isfinite(e):
                 finite = False
             e_max = max(e_max, e)
-            if centre_inside(w.positions, edges, w.manipulator_position):
+            if enclosed(w.positions, w.manipulator_position):
                 inside += 1
                 first_inside = k if first_inside is None else first_inside
         if terminated or truncated:
