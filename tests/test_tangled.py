@@ -328,3 +328,120 @@ def test_a_tangled_body_relaxes_alone_and_leaves_the_others_untouched():
     assert abs(_spin(w, A)) < 1e-15 * scale
     assert not w.tangled  # A has relaxed out of it and is on its own again
     assert min_volume_ratio(w) > 0.1
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rigid_kinetic_energy_is_all_of_a_rigid_motion_and_none_of_a_deformation(dim):
+    mesh = ball(dim, 8)
+    rng = np.random.default_rng(3)
+    x = np.asarray(mesh.rest_positions) + 0.01 * rng.standard_normal((mesh.n_vertices, dim))
+    m = np.asarray(mesh.vertex_mass)
+    body = np.zeros(mesh.n_vertices, dtype=np.int64)
+    r = x - m @ x / m.sum()
+    spin = np.array([0.7]) if dim == 2 else np.array([0.3, -1.1, 0.6])
+    turn = (np.stack([-r[:, 1], r[:, 0]], axis=1) * spin[0] if dim == 2
+            else np.cross(spin, r))
+    v = np.array([0.4, -0.2, 0.9][:dim]) + turn
+    total = 0.5 * m @ np.einsum("ij,ij->i", v, v)
+    rigid = tg.rigid_kinetic_energies(x, v, m, body, 1)[0]
+    assert abs(rigid - total) <= 1e-14 * total  # reached: 1.3e-16 (2D), 1.2e-15 (3D)
+    # a stretch along the first axis, its first coordinate made (mass-weighted)
+    # orthogonal to 1 and the other coordinates: no momentum, no spin
+    basis = np.column_stack([np.ones(len(r)), r[:, 1:]])
+    coef = np.linalg.solve(basis.T @ (m[:, None] * basis), basis.T @ (m * r[:, 0]))
+    stretch = np.zeros_like(r)
+    stretch[:, 0] = r[:, 0] - basis @ coef
+    kinetic = 0.5 * m @ np.einsum("ij,ij->i", stretch, stretch)
+    assert abs(tg.rigid_kinetic_energies(x, stretch, m, body, 1)[0]) <= 1e-30 * kinetic  # 4e-33
+
+
+def _watch_tangled(case, **kwargs):
+    """Run a stability case, recording ``(tangled, touching)`` before every step."""
+    seen = []
+    run_world = S._run_world
+
+    def watch(world, *args, drive=None, **kw):
+        def watched_drive(w, t):
+            if drive is not None:
+                drive(w, t)
+            seen.append((w.tangled, bool(w._touching)))
+        return run_world(world, *args, drive=watched_drive, **kw)
+
+    S._run_world = watch
+    try:
+        return case(**kwargs), seen
+    finally:
+        S._run_world = run_world
+
+
+def test_a_body_that_folds_after_it_has_left_the_circle_is_tangled_and_recovers():
+    # thrown at 1,000 voxels/s at a still circle, a soft disk wraps round it, leaves it
+    # and folds on through itself after it has left; its own elastic forces then held
+    # the fold against the floors (the shape 0.18 of its size off for 20 s): it is
+    # watched after the circle lets go, tangled once the fold has held for a
+    # shear-wave transit, and recovers
+    r, seen = _watch_tangled(S.thrown_case, name="t", group="thrown", dim=2,
+                             voxels_per_second=1000.0)
+    let_go = next(k for k in range(1, len(seen)) if seen[k - 1][1] and not seen[k][1])
+    assert any(t and not touching for t, touching in seen[let_go + 1:])
+    assert r["passed"], r
+    assert r["steps_with_vertex_inside"] == 0 and r["steps_enclosed"] == 0
+
+
+def test_a_3d_body_the_cylinder_pinned_is_not_left_locked_in_a_fold():
+    # a cylinder at 50 body lengths/s pins a stiff (E = 1e4) ball against a wall; it
+    # used to stay 4% of its size off its rest shape with its elastic energy locked
+    r, seen = _watch_tangled(S.sweep_case, name="t", group="manipulator", speed=50.0,
+                             stiffness=1e4, wall=True, size=8, dim=3, shape="cylinder")
+    assert any(t for t, _ in seen)
+    assert r["passed"], r
+
+
+def test_a_damped_tangled_body_is_let_go_of_only_once_calm():
+    mesh = ball(2, 16)
+    w = World(mesh, damping=8.0)
+    w.set_positions(_start("mirrored", np.asarray(mesh.rest_positions)))
+    assert w.tangled
+    while w.tangled and w.time < 20.0:
+        w.step()
+        # the energies the untangling was decided on are those of the step just taken
+        elastic, _, internal = w._body_energies()
+    assert not w.tangled
+    assert tg.calm_bodies(elastic, internal, w._calm_scale())[0]
+    assert deviation(w) < 0.05
+
+
+def test_the_bodies_that_are_not_tangled_keep_their_creep_and_self_contact():
+    # two squares: A squashed to 5% (tangled, relaxing with its shared rotation),
+    # B plastic and thrown at a wall at 5 body lengths/s (ten times its wave speed):
+    # while A is tangled, B creeps and its floors keep its elements the right way out
+    mesh = _two_squares()
+    body = np.asarray(mesh.vertex_body)
+    A, B = np.flatnonzero(body == 0), np.flatnonzero(body == 1)
+    X = np.asarray(mesh.rest_positions)
+    x = X.copy()
+    ca = X[A].mean(axis=0)
+    x[A, 1] = ca[1] + 0.05 * (X[A, 1] - ca[1])
+    v = np.zeros_like(X)
+    v[B, 0] = 20.0
+    wall = HalfPlane((-1.0, 0.0), -(X[B, 0].max() + 0.5), 0.0)
+    w = World(mesh, damping=2.0, walls=[wall], plasticity=Plasticity(yield_strain=0.02))
+    w.set_positions(x, v)
+    assert w.tangled_bodies.tolist() == [True, False]
+    entry_body = np.asarray(mesh.element_body)[np.asarray(mesh.entry_element)]
+    q0 = np.array(w.rest_offsets)
+    offsets, verts, _ = kernel_arrays(mesh)
+    smallest = np.inf
+    for _ in range(30):
+        w.step()
+        assert w.tangled_bodies.tolist() == [True, False]
+        q = np.asarray(w.rest_offsets)
+        assert np.array_equal(q[entry_body == 0], q0[entry_body == 0])  # A does not creep
+        ratios = np.zeros(2)
+        tg.body_volume_ratios(np.array(w.positions), offsets, verts, q,
+                              np.asarray(mesh.element_body, dtype=np.int64), ratios)
+        smallest = min(smallest, ratios[1])
+    # B's elements keep their floors against the wall (reached: 0.104; with the
+    # self-contact off for the whole mesh while A was tangled: 0.0, flattened)
+    assert smallest > 0.05
+    assert not np.array_equal(w.rest_offsets[entry_body == 1], q0[entry_body == 1])  # B crept

@@ -34,11 +34,13 @@ world; only ``material`` changes with the sub-step length)::
     work         = (entry_force, elem_energy, rot_scratch, cap_hits)
                                                      cap_hits (E,) int: 3D rotation solves
                                                      that hit max_iter (the world zeroes it)
-    tangles      = (element_body, body_tangled, body_first, rotation_sums)
+    tangles      = (element_body, body_tangled, body_first, rotation_sums, vertex_body)
                                                      per connected body: which are tangled
 
-``status = (list valid, candidate count, overflows, tangled)``: whether any body is
-tangled (:mod:`~gradelastic_env.sim.tangled`) rides in it. The serial :func:`advance` and
+``status = (list valid, candidate count, overflows, tangled, unresolved)``: whether any
+body is tangled (:mod:`~gradelastic_env.sim.tangled`) rides in it, and ``unresolved``
+counts the sub-steps whose every constraint pass still projected something (the world
+then looks for a tangled body once the manipulator is off it). The serial :func:`advance` and
 :func:`advance_parallel` share every step but the ``prange`` loops of the element
 and vertex passes.
 
@@ -77,13 +79,11 @@ __all__ = ["advance", "advance_parallel", "advance_batch", "advance_batch_parall
 @njit(cache=True)
 def _mode(material, self_contact):
     """``(tangled, plastic)`` for this control step: a tangled body relaxes with one
-    shared rotation, without plastic creep. (The volume energy stays on: it is an
-    energy of the positions alone, so the reported energy stays the one the forces
-    descend, also across the step that untangles the body.)"""
-    tangled = self_contact[11][3] != 0
-    if tangled:
-        return True, False
-    return False, material[2]
+    shared rotation, without plastic creep (the element kernels skip its elements;
+    the other bodies creep). (The volume energy stays on: it is an energy of the
+    positions alone, so the reported energy stays the one the forces descend, also
+    across the step that untangles the body.)"""
+    return self_contact[11][3] != 0, material[2]
 
 
 @njit(cache=True)
@@ -92,13 +92,13 @@ def _share_rotation(tangled, state, body, material, tangles):
     ``rot`` (:func:`~gradelastic_env.sim.tangled.shared_rotations`)."""
     if tangled:
         x, _, rot, q = state
-        element_body, body_tangled, body_first, acc = tangles
+        element_body, body_tangled, body_first, acc = tangles[:4]
         shared_rotations(x, body[0], body[1], q, body[3], rot, element_body, body_tangled,
                          body_first, SHARED_ROTATION_ITERATIONS, material[7], material[6], acc)
 
 
 @njit(cache=True)
-def _elements(lo, hi, last, tangled, plastic, state, body, material, work):
+def _elements(lo, hi, last, tangled, plastic, state, body, material, work, tangles):
     """Element forces of elements ``lo <= e < hi`` (2D or 3D by ``x``)."""
     x, v, rot, q = state
     offsets, verts, q0, k, mass_share, rest_det = body[0], body[1], body[2], body[3], body[4], body[5]
@@ -107,11 +107,12 @@ def _elements(lo, hi, last, tangled, plastic, state, body, material, work):
     if x.shape[1] == 2:
         element_range_2d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                          entry_force, elem_energy, damping, volume_stiffness, plastic,
-                         yield_strain, creep_dt, cap, last, tangled)
+                         yield_strain, creep_dt, cap, last, tangled, tangles[0], tangles[1])
     else:
         element_range_3d(lo, hi, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                          entry_force, elem_energy, cap_hits, damping, volume_stiffness,
-                         plastic, yield_strain, creep_dt, cap, max_iter, tol, tangled)
+                         plastic, yield_strain, creep_dt, cap, max_iter, tol, tangled,
+                         tangles[0], tangles[1])
 
 
 @njit(cache=True)
@@ -160,7 +161,7 @@ def _manipulator_contact(dt, state, body, manipulator):
 
 
 @njit(cache=True)
-def _contacts(dt, state, body, manipulator, self_contact, work):
+def _contacts(dt, state, body, manipulator, self_contact, work, tangles):
     """The sub-step's contacts: the manipulator moves by ``mvel · dt`` and its contact
     is resolved; then, with self-contact on, the body's constraints against itself
     (:func:`gradelastic_env.sim.self_contact.self_contact_sweep`) and the
@@ -179,22 +180,26 @@ def _contacts(dt, state, body, manipulator, self_contact, work):
     (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order, keys,
      reference, candidates, status, thickness, margin, exclude) = self_contact
     if on:
+        projected = 0
         for _ in range(CONSTRAINT_PASSES):
             if x.shape[1] == 2:
                 projected = self_contact_sweep(x, v, body[8], body[0], body[1], q, work[1],
                                                gate, pair_offsets, pair_entries, rest, edges,
                                                surface_vertices, order, keys, reference,
-                                               candidates, status, thickness, margin, exclude)
+                                               candidates, status, thickness, margin, exclude,
+                                               tangles[0], tangles[4], tangles[1])
             else:
                 projected = self_contact_sweep_3d(x, v, body[8], body[0], body[1], q, work[1],
                                                   gate, pair_offsets, pair_entries, rest, edges,
                                                   surface_vertices, order, keys, reference,
                                                   candidates, status, thickness, margin,
-                                                  exclude)
+                                                  exclude, tangles[0], tangles[4], tangles[1])
             if projected == 0:
                 break
             if has_manip:
                 contacts = max(contacts, _manipulator_contact(dt, state, body, manipulator))
+        if projected != 0:  # every pass projected: the world looks for a tangled body
+            status[4] += 1
     return contacts
 
 
@@ -246,7 +251,7 @@ def advance(n_sub, dt, energy_limit, travel, state, body, material, surroundings
     fastest = 0.0  # the largest vertex speed after any sub-step's update
     for s in range(n_sub):
         _share_rotation(tangled, state, body, material, tangles)
-        _elements(0, n_el, s == n_sub - 1, tangled, plastic, state, body, material, work)
+        _elements(0, n_el, s == n_sub - 1, tangled, plastic, state, body, material, work, tangles)
         energy = sum_energy(work[1])
         if not energy <= energy_limit:  # NaN fails this comparison too
             return s, energy, contacts, energy, False, 0.0, 0.0, 0.0, fastest
@@ -254,7 +259,8 @@ def advance(n_sub, dt, energy_limit, travel, state, body, material, surroundings
         fastest = max(fastest, _max_speed(state[1]))
         if fastest * dt > travel:  # the caller redoes the step with more sub-steps
             return s, energy, contacts, energy, True, 0.0, 0.0, 0.0, fastest
-        contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
+        contacts = max(contacts,
+                       _contacts(dt, state, body, manipulator, self_contact, work, tangles))
     _share_rotation(tangled, state, body, material, tangles)
     _end_energy(0, n_el, tangled, state, body, material, work)
     return _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work)
@@ -286,7 +292,7 @@ def advance_parallel(n_sub, dt, energy_limit, travel, state, body, material, sur
         _share_rotation(tangled, state, body, material, tangles)
         for c in prange(nc_el):
             _elements(n_el * c // nc_el, n_el * (c + 1) // nc_el, last, tangled, plastic,
-                      state, body, material, work)
+                      state, body, material, work, tangles)
         energy = sum_energy(work[1])
         if not energy <= energy_limit:
             return s, energy, contacts, energy, False, 0.0, 0.0, 0.0, fastest
@@ -295,7 +301,8 @@ def advance_parallel(n_sub, dt, energy_limit, travel, state, body, material, sur
         fastest = max(fastest, _max_speed(state[1]))
         if fastest * dt > travel:
             return s, energy, contacts, energy, True, 0.0, 0.0, 0.0, fastest
-        contacts = max(contacts, _contacts(dt, state, body, manipulator, self_contact, work))
+        contacts = max(contacts,
+                       _contacts(dt, state, body, manipulator, self_contact, work, tangles))
     _share_rotation(tangled, state, body, material, tangles)
     for c in prange(nc_el):
         _end_energy(n_el * c // nc_el, n_el * (c + 1) // nc_el, tangled, state, body, material, work)
@@ -314,7 +321,7 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, travel, active, state,
     (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order, keys,
      reference, candidates, status, thickness, margin, exclude) = self_contact
     entry_force, elem_energy, rot_scratch, cap_hits = work
-    element_body, body_tangled, body_first, rotation_sums = tangles
+    element_body, body_tangled, body_first, rotation_sums, vertex_body = tangles
     for c in range(first, x.shape[0], step):
         if not active[c]:
             continue
@@ -328,7 +335,7 @@ def _advance_copies(first, step, n_sub, dt, energy_limit, travel, active, state,
             (on, gate, pair_offsets, pair_entries, rest, edges, surface_vertices, order[c],
              keys[c], reference[c], candidates[c], status[c], thickness, margin, exclude),
             (entry_force[c], elem_energy[c], rot_scratch[c], cap_hits[c]),
-            (element_body, body_tangled[c], body_first, rotation_sums[c]))
+            (element_body, body_tangled[c], body_first, rotation_sums[c], vertex_body))
         out[c, 0] = r[0]  # (a heterogeneous tuple: no loop over it)
         out[c, 1] = r[1]
         out[c, 2] = r[2]

@@ -38,6 +38,7 @@ from .stepping import energy_input, guard_limit, substeps_to_travel
 from .world import (
     _OVERFLOW,
     _TANGLED,
+    _UNRESOLVED,
     CLOCK_BUDGET,
     CLOCK_ELASTIC,
     CLOCK_KINETIC,
@@ -127,7 +128,8 @@ class WorldBatch:
         s, w = self._stacks, self.template
         self._state = (s["x"], s["v"], s["rot"], s["q"])
         self._work = (s["entry_force"], s["elem_energy"], s["rot_scratch"], s["rot_cap_hits"])
-        self._tangles = (w._element_body, s["body_tangled"], w._body_first, s["rot_acc"])
+        self._tangles = (w._element_body, s["body_tangled"], w._body_first, s["rot_acc"],
+                         w._vertex_body)
         m = w.manipulator
         self._manipulator = (m is not None, s["center"], s["mvel"],
                              0.0 if m is None else float(m.radius),
@@ -185,8 +187,7 @@ class WorldBatch:
         active = self._active
         status, clock, flags = s["sc_status"], s["clock"], s["flags"]
         for c in np.flatnonzero((status[:, _TANGLED] != 0) & active):
-            w = self.worlds[c]  # the shared rotation is no model of contact
-            w._untangle(w._bodies_within_reach(T))
+            self.worlds[c]._untangle_within_reach(T)
         for name, kept in self._backup.items():
             np.copyto(kept, s[name])
         for c in np.flatnonzero((flags[:, FLAG_SUMMARY] == 0) & active):
@@ -201,6 +202,7 @@ class WorldBatch:
               flags, n_sub, dt, limit, budget)
         s["force_sum"].fill(0.0)
         s["rot_cap_hits"].fill(0)
+        status[:, _UNRESOLVED] = 0
         out = self._out
         args = (n_sub, dt, limit, w0._travel, active, self._state, w0._body, self._material(),
                 w0._surroundings(), self._manipulator, self._self_contact, self._work,
@@ -215,7 +217,7 @@ class WorldBatch:
         _finish(T, w0._travel, active, n_sub, dt, limit, budget, out, status, clock, flags,
                 s["rot_cap_hits"], s["force_sum"], contact_force, redo, touching, check)
         for c in np.flatnonzero(check):  # a tangled copy, or one the manipulator let go of
-            self.worlds[c]._after_step_tangled(bool(touching[c]))
+            self.worlds[c]._after_step_tangled(bool(touching[c]), T)
         ok = active & ~redo
         flags[ok, FLAG_TOUCHING] = touching[ok]
         result = BatchStepResult(
@@ -334,7 +336,8 @@ def _finish(T, travel, active, n_sub, dt, limit, budget, out, status, clock, fla
         flags[c, FLAG_CAP_HITS] = hits
         for a in range(force_sum.shape[1]):
             contact_force[c, a] = force_sum[c, a] / n_sub[c]
-        check[c] = status[c, _TANGLED] != 0 or (flags[c, FLAG_TOUCHING] != 0 and not touching[c])
+        check[c] = status[c, _TANGLED] != 0 or (
+            (flags[c, FLAG_TOUCHING] != 0 or status[c, _UNRESOLVED] != 0) and not touching[c])
 
 
 # _plan calls the stepping module's kernels: keyed on its source too.

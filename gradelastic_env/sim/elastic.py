@@ -640,7 +640,8 @@ def _squares_2d(ea, eb, base, entry_force, q, k, elem_energy):
 @njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, damping, volume_stiffness, plastic,
-                     yield_strain, creep_dt, cap, store_angle, fixed_rotation):
+                     yield_strain, creep_dt, cap, store_angle, fixed_rotation,
+                     element_body=None, body_tangled=None):
     """Goals and forces of the 2D elements ``e0 <= e < e1``.
 
     Writes ``entry_force (nnz, d)`` (elastic ``k_e (g_i - x_i)`` minus the damping of
@@ -660,7 +661,8 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
     last sub-step only. ``fixed_rotation``: use the stored ``rot[e]`` as the element's
     rotation instead of fitting it (the world's *tangled* state, in which every
     element has the one rotation of
-    :func:`gradelastic_env.sim.tangled.shared_rotations`).
+    :func:`gradelastic_env.sim.tangled.shared_rotations`); there, an element of a
+    tangled body (``body_tangled[element_body[e]]``, when given) does not creep.
     """
     has_damp = damping > 0.0
     # Runs of 4-vertex elements go to the block kernel when it does the same work
@@ -789,7 +791,8 @@ def element_range_2d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
                     entry_force[j, 0] += w * (g00 * q[j, 0] + g01 * q[j, 1])
                     entry_force[j, 1] += w * (g10 * q[j, 0] + g11 * q[j, 1])
                 elem_energy[e] += 0.5 * kappa * dj * dj
-        if plastic:
+        if plastic and not (fixed_rotation and element_body is not None
+                            and body_tangled[element_body[e]] != 0):
             # Strain = RMS deviation of the unrotated shape from the rest shape.
             dev = 0.0
             qq = 0.0
@@ -1114,9 +1117,11 @@ def _cubes_3d(ea, eb, base, x, verts, entry_force, q, k, rot, elem_energy, tol):
 @njit(cache=True, fastmath=_CONTRACT, error_model="numpy")
 def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_det, rot,
                      entry_force, elem_energy, cap_hits, damping, volume_stiffness,
-                     plastic, yield_strain, creep_dt, cap, max_iter, tol, fixed_rotation):
+                     plastic, yield_strain, creep_dt, cap, max_iter, tol, fixed_rotation,
+                     element_body=None, body_tangled=None):
     """Goals and forces of the 3D elements ``e0 <= e < e1`` (as :func:`element_range_2d`;
-    ``fixed_rotation`` as in :func:`element_range_2d`).
+    ``fixed_rotation``, ``element_body`` and ``body_tangled`` as in
+    :func:`element_range_2d`).
 
     Each element's rotation is iterated from its warm start until the update angle
     is below ``tol`` or ``max_iter`` iterations ran; ``cap_hits (E,)`` (int) counts,
@@ -1278,7 +1283,8 @@ def element_range_3d(e0, e1, x, v, offsets, verts, q, q0, k, mass_share, rest_de
                     entry_force[j, 1] += w * (g10 * q0j + g11 * q1j + g12 * q2j)
                     entry_force[j, 2] += w * (g20 * q0j + g21 * q1j + g22 * q2j)
                 elem_energy[e] += 0.5 * kappa * dj * dj
-        if plastic:
+        if plastic and not (fixed_rotation and element_body is not None
+                            and body_tangled[element_body[e]] != 0):
             dev = 0.0
             qq = 0.0
             for j in range(o0, o1):

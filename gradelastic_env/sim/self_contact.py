@@ -353,15 +353,20 @@ def _restore_spin(x, v, inv_mass, group, torque):
 
 
 @njit(cache=True)
-def resolve_self_contact(x, v, inv_mass, surface_edges, candidates, count, thickness):
-    """Resolve the listed pairs closer than ``thickness`` (in list order, in place).
-    Returns the number of pairs in contact."""
+def resolve_self_contact(x, v, inv_mass, surface_edges, candidates, count, thickness,
+                         vertex_body=None, body_tangled=None):
+    """Resolve the listed pairs closer than ``thickness`` (in list order, in place),
+    but those with a vertex of a tangled body (``body_tangled[vertex_body[i]]``, when
+    given). Returns the number of pairs in contact."""
     contacts = 0
     for c in range(count):
         p = candidates[c, 0]
         e = candidates[c, 1]
         a = surface_edges[e, 0]
         b = surface_edges[e, 1]
+        if vertex_body is not None and (body_tangled[vertex_body[p]] != 0
+                                        or body_tangled[vertex_body[a]] != 0):
+            continue
         ax = x[a, 0]
         ay = x[a, 1]
         bx = x[b, 0]
@@ -543,18 +548,22 @@ def _project_triangle(x, v, inv_mass, element_vertices, lo, hi, i, j, p, use_cen
 
 @njit(cache=True)
 def keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices, q, elem_energy,
-                           gate_energy, pair_offsets, pair_entries):
+                           gate_energy, pair_offsets, pair_entries, element_body=None,
+                           body_tangled=None):
     """Constraints 1 and 2 of the module docstring: project every fan triangle, and
     every vertex's triangle with its opposite side, that is below its floor back
     onto it (floors from the current rest offsets ``q``, so a plastic body's new
     rest shape is respected) and remove its shrinking rate. Elements whose elastic
     energy (``elem_energy``, from this sub-step's element pass) is below
     ``gate_energy`` are skipped: an RMS strain under ``STRAIN_GATE`` is several
-    times less than a vertex must move to bring a triangle near its floor. Returns
-    the number of triangles projected."""
+    times less than a vertex must move to bring a triangle near its floor; so are
+    the elements of a tangled body (``body_tangled[element_body[e]]``, when given).
+    Returns the number of triangles projected."""
     projected = 0
     for e in range(element_offsets.shape[0] - 1):
         if elem_energy[e] < gate_energy[e]:
+            continue
+        if element_body is not None and body_tangled[element_body[e]] != 0:
             continue
         lo = element_offsets[e]
         hi = element_offsets[e + 1]
@@ -626,22 +635,28 @@ def keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices, q,
 def self_contact_sweep(x, v, inv_mass, element_offsets, element_vertices, q, elem_energy,
                        gate_energy, pair_offsets, pair_entries, rest, surface_edges,
                        surface_vertices, order, keys, reference, candidates, status,
-                       thickness, margin, exclude):
+                       thickness, margin, exclude, element_body, vertex_body, body_tangled):
     """One sweep over the three constraints (see the module docstring); the world
     repeats it, with the manipulator's contact in between, until a sweep projects
     nothing (at most ``CONSTRAINT_PASSES`` per sub-step).
 
-    ``status = [valid, count, overflows, tangled]``: ``valid == 0`` asks for a new
-    candidate list (the caller sets it after moving the state), ``count`` is the
-    list's length, ``overflows`` counts lists that did not fit into ``candidates``,
-    ``tangled != 0`` suspends everything (the world sets it for a body with
+    ``status = [valid, count, overflows, tangled, unresolved]``: ``valid == 0`` asks
+    for a new candidate list (the caller sets it after moving the state), ``count`` is
+    the list's length, ``overflows`` counts lists that did not fit into ``candidates``,
+    ``tangled != 0`` says that a body is tangled (``body_tangled (B,)`` of the bodies
+    ``element_body (E,)``, ``vertex_body (V,)``: the world sets it for a body with
     elements inside out and clears it, with ``valid``, once the body is sound again:
-    ``World.tangled``). Returns the number of triangles and surface pairs
+    ``World.tangled``), and the constraints leave that body alone: it must pass
+    through itself to recover. Returns the number of triangles and surface pairs
     projected."""
     if status[3] != 0:
-        return 0
-    projected = keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices, q,
-                                       elem_energy, gate_energy, pair_offsets, pair_entries)
+        projected = keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices,
+                                           q, elem_energy, gate_energy, pair_offsets,
+                                           pair_entries, element_body, body_tangled)
+    else:  # (no lookups in the common case)
+        projected = keep_elements_unfolded(x, v, inv_mass, element_offsets, element_vertices,
+                                           q, elem_energy, gate_energy, pair_offsets,
+                                           pair_entries)
     if status[0] == 0 or 2.0 * surface_drift(x, surface_vertices, reference) > margin - thickness:
         count, complete = list_candidates(x, rest, surface_edges, surface_vertices, order, keys,
                                           reference, margin, exclude, candidates)
@@ -649,6 +664,10 @@ def self_contact_sweep(x, v, inv_mass, element_offsets, element_vertices, q, ele
         status[1] = count
         if not complete:
             status[2] += 1
-    projected += resolve_self_contact(x, v, inv_mass, surface_edges, candidates, status[1],
-                                      thickness)
+    if status[3] != 0:
+        projected += resolve_self_contact(x, v, inv_mass, surface_edges, candidates,
+                                          status[1], thickness, vertex_body, body_tangled)
+    else:
+        projected += resolve_self_contact(x, v, inv_mass, surface_edges, candidates,
+                                          status[1], thickness)
     return projected

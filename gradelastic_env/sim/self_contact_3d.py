@@ -88,7 +88,7 @@ inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it)
    surface to where it was listed (:func:`surface_drift_3d`; 2D subtracts the mean
    displacement only, so a spinning body renews its list as it turns).
 
-As in 2D, nothing here acts while the body is tangled (``status[3]``), and
+As in 2D, nothing here acts on a tangled body (``status[3]``, ``body_tangled``), and
 :func:`body_is_sound_3d` (every fan and opposite-face tetrahedron on or above its
 floor) is part of what the tangled logic checks
 (:mod:`~gradelastic_env.sim.tangled`).
@@ -543,15 +543,19 @@ def _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, 
 
 @njit(cache=True)
 def keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices, q,
-                              elem_energy, gate_energy, tet_offsets, tet_entries):
+                              elem_energy, gate_energy, tet_offsets, tet_entries,
+                              element_body=None, body_tangled=None):
     """Constraints 1 and 2 of the module docstring: project every fan and
     opposite-face tetrahedron below its floor back onto it (floors from the current
     rest offsets ``q``) and remove its shrinking rate; elements whose elastic energy
-    is below ``gate_energy`` are skipped, as in 2D. Returns the number of tetrahedra
-    projected."""
+    is below ``gate_energy`` are skipped, as in 2D, and so are the elements of a
+    tangled body (``body_tangled[element_body[e]]``, when given). Returns the number
+    of tetrahedra projected."""
     projected = 0
     for e in range(element_offsets.shape[0] - 1):
         if elem_energy[e] < gate_energy[e]:
+            continue
+        if element_body is not None and body_tangled[element_body[e]] != 0:
             continue
         t0 = tet_offsets[e]
         t1 = tet_offsets[e + 1]
@@ -796,9 +800,12 @@ def surface_drift_3d(x, surface_vertices, reference):
 
 
 @njit(cache=True)
-def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thickness):
+def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thickness,
+                            vertex_body=None, body_tangled=None):
     """Resolve the listed pairs closer than ``(1 - _SLACK) thickness`` (in list
-    order, in place). Returns the number of pairs in contact."""
+    order, in place), but those with a vertex of a tangled body
+    (``body_tangled[vertex_body[i]]``, when given). Returns the number of pairs in
+    contact."""
     contacts = 0
     for k in range(count):
         p = candidates[k, 0]
@@ -806,6 +813,9 @@ def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thi
         a = surface_tris[f, 0]
         b = surface_tris[f, 1]
         c = surface_tris[f, 2]
+        if vertex_body is not None and (body_tangled[vertex_body[p]] != 0
+                                        or body_tangled[vertex_body[a]] != 0):
+            continue
         dist, u, s, w, dx, dy, dz = closest_point(x, p, a, b, c)
         if not dist < (1.0 - _SLACK) * thickness:
             continue
@@ -900,16 +910,21 @@ def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thi
 def self_contact_sweep_3d(x, v, inv_mass, element_offsets, element_vertices, q, elem_energy,
                           gate_energy, tet_offsets, tet_entries, rest, surface_tris,
                           surface_vertices, order, keys, reference, candidates, status,
-                          thickness, margin, exclude):
+                          thickness, margin, exclude, element_body, vertex_body,
+                          body_tangled):
     """One sweep over the three constraints (the 3D
     :func:`~gradelastic_env.sim.self_contact.self_contact_sweep`, with the same
-    arguments and ``status = [valid, count, overflows, tangled]``). Returns the number
-    of tetrahedra and surface pairs projected."""
+    arguments and ``status``; a tangled body is left alone). Returns the number of
+    tetrahedra and surface pairs projected."""
     if status[3] != 0:
-        return 0
-    projected = keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices,
-                                          q, elem_energy, gate_energy, tet_offsets,
-                                          tet_entries)
+        projected = keep_elements_unfolded_3d(x, v, inv_mass, element_offsets,
+                                              element_vertices, q, elem_energy, gate_energy,
+                                              tet_offsets, tet_entries, element_body,
+                                              body_tangled)
+    else:  # (no lookups in the common case)
+        projected = keep_elements_unfolded_3d(x, v, inv_mass, element_offsets,
+                                              element_vertices, q, elem_energy, gate_energy,
+                                              tet_offsets, tet_entries)
     if (status[0] == 0
             or 2.0 * surface_drift_3d(x, surface_vertices, reference) > margin - thickness):
         count, complete = list_candidates_3d(x, rest, surface_tris, surface_vertices, order,
@@ -918,8 +933,12 @@ def self_contact_sweep_3d(x, v, inv_mass, element_offsets, element_vertices, q, 
         status[1] = count
         if not complete:
             status[2] += 1
-    projected += resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, status[1],
-                                         thickness)
+    if status[3] != 0:
+        projected += resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates,
+                                             status[1], thickness, vertex_body, body_tangled)
+    else:
+        projected += resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates,
+                                             status[1], thickness)
     return projected
 
 

@@ -3,13 +3,16 @@
 
 Everything here is per connected body (``Mesh.element_body``): a state set from
 outside, or the state in which the manipulator lets go of a body, tangles the
-bodies that are, and the others are untouched. A body is tangled when an element's
+bodies that are, and the others are untouched (so does a body the manipulator let
+go of that swings on into a tangled state and stays held in it: ``World.tangled``).
+A body is tangled when an element's
 linear fit keeps less than ``TANGLED_VOLUME_FLOOR`` of its rest area (volume) or is
 inside out (with self-contact: or a fan or opposite-side triangle, in 3D a fan or
 opposite-face tetrahedron, is below its floor). It then relaxes with one
 rotation shared by all elements, which cannot come to rest anywhere but at the rest
-shape, and is untangled once no element is below the floor and every element's own
-rotation is within ``TANGLED_ANGLE`` of the shared one: from there on each element
+shape, and is untangled once no element is below the floor, every element's own
+rotation is within ``TANGLED_ANGLE`` of the shared one and (with damping) the body
+is calm (:func:`calm_bodies`): from there on each element
 fits its own again. A body that its surroundings hold deformed (gravity on a floor,
 a table's static friction) may never get there, so it is also untangled once it has
 come to rest: kinetic energy below ``TANGLED_SETTLED`` times its elastic energy (a
@@ -42,11 +45,15 @@ __all__ = [
     "TANGLED_VOLUME_FLOOR",
     "TANGLED_ANGLE",
     "TANGLED_SETTLED",
+    "TANGLED_CALM",
     "SHARED_ROTATION_ITERATIONS",
     "body_volume_ratios",
     "body_rotation_gaps",
     "tangled_bodies",
     "untangled_bodies",
+    "rigid_kinetic_energies",
+    "calm_bodies",
+    "quiet_bodies",
     "shared_rotations",
     "manipulator_within_reach",
 ]
@@ -54,6 +61,7 @@ __all__ = [
 TANGLED_VOLUME_FLOOR = 0.1
 TANGLED_ANGLE = math.radians(10.0)
 TANGLED_SETTLED = 1e-8
+TANGLED_CALM = 1e-3
 SHARED_ROTATION_ITERATIONS = 200
 
 
@@ -191,14 +199,51 @@ def shared_rotations(x, offsets, verts, q, k, rot, element_body, body_tangled, b
                 rot[e, i] = acc[b, i]
 
 
-def untangled_bodies(elastic: np.ndarray, kinetic: np.ndarray, x, offsets, verts, q, rot,
-                     element_body, body_tangled, tol: float, check_fans: bool, pair_offsets,
+def rigid_kinetic_energies(x: np.ndarray, v: np.ndarray, mass: np.ndarray,
+                           vertex_body: np.ndarray, n_bodies: int) -> np.ndarray:
+    """Per body, the kinetic energy of its rigid motion: ``|P|²/2M + ½ Lᵀ I⁻¹ L`` of
+    its momentum ``P`` and its angular momentum ``L`` about its centre of mass
+    (2D: ``L²/2I``), the part of ``½ Σ m |v|²`` that no deformation carries."""
+    d = x.shape[1]
+    out = np.zeros(n_bodies)
+    for b in range(n_bodies):
+        sel = vertex_body == b
+        m = mass[sel]
+        total = m.sum()
+        if not total > 0.0:
+            continue
+        c = m @ x[sel] / total
+        p = m @ v[sel]
+        r = x[sel] - c
+        u = v[sel] - p / total
+        out[b] = 0.5 * (p @ p) / total
+        if d == 2:
+            inertia = float(m @ np.einsum("ij,ij->i", r, r))
+            spin = float(m @ (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0]))
+            if inertia > 0.0:
+                out[b] += 0.5 * spin * spin / inertia
+        else:
+            inertia = (np.eye(3) * float(m @ np.einsum("ij,ij->i", r, r))
+                       - (r * m[:, None]).T @ r)
+            spin = m @ np.cross(r, u)
+            if np.linalg.det(inertia) > 0.0:
+                out[b] += 0.5 * spin @ np.linalg.solve(inertia, spin)
+    return out
+
+
+def untangled_bodies(elastic: np.ndarray, kinetic: np.ndarray, internal: np.ndarray,
+                     collapse: np.ndarray, x, offsets, verts, q, rot, element_body,
+                     body_tangled, tol: float, check_fans: bool, pair_offsets,
                      pair_entries) -> np.ndarray:
     """After a step: the tangled bodies (a mask) that may relax on their own from
     now on: come to rest (their kinetic energy ``kinetic[b]`` below
-    ``TANGLED_SETTLED`` times their elastic ``elastic[b]``), or with no element below
-    the floor and every element's own rotation within ``TANGLED_ANGLE`` of the
-    shared one."""
+    ``TANGLED_SETTLED`` times their elastic ``elastic[b]``), or calm (their elastic
+    energy and the kinetic energy of their deformation, ``internal[b]``: the kinetic
+    less its rigid part, below ``TANGLED_CALM`` of their collapse energy
+    ``collapse[b]``) with no element below the floor and every element's own rotation
+    within ``TANGLED_ANGLE`` of the shared one. (Without calm, a body let go of
+    while it still swings fast swings on, with its own rotations, into the fold it
+    came from.)"""
     gaps = np.zeros(len(body_tangled))
     body_rotation_gaps(x, offsets, verts, q, rot, element_body, SHARED_ROTATION_ITERATIONS,
                         tol, gaps)
@@ -206,8 +251,22 @@ def untangled_bodies(elastic: np.ndarray, kinetic: np.ndarray, x, offsets, verts
     tangled_bodies(x, offsets, verts, q, element_body, check_fans, pair_offsets, pair_entries,
                    still)
     settled = kinetic <= TANGLED_SETTLED * elastic
-    aligned = (gaps <= TANGLED_ANGLE) & (still == 0)
+    aligned = (gaps <= TANGLED_ANGLE) & (still == 0) & calm_bodies(elastic, internal, collapse)
     return (body_tangled != 0) & (settled | aligned)
+
+
+def calm_bodies(elastic: np.ndarray, internal: np.ndarray, collapse: np.ndarray) -> np.ndarray:
+    """The bodies whose elastic energy and kinetic energy of deformation are below
+    ``TANGLED_CALM`` of their collapse energy (a mask)."""
+    return elastic + internal <= TANGLED_CALM * collapse
+
+
+def quiet_bodies(elastic: np.ndarray, kinetic: np.ndarray, internal: np.ndarray,
+                 collapse: np.ndarray) -> np.ndarray:
+    """The bodies that are calm (:func:`calm_bodies`) or at rest (kinetic energy
+    below ``TANGLED_SETTLED`` of the elastic): nothing is left to swing them into a
+    fold (a mask)."""
+    return calm_bodies(elastic, internal, collapse) | (kinetic <= TANGLED_SETTLED * elastic)
 
 
 def manipulator_within_reach(x: np.ndarray, center: np.ndarray, radius: float,

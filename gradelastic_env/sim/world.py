@@ -48,6 +48,8 @@ from .stepping import (
 from .tangled import (
     SHARED_ROTATION_ITERATIONS,
     manipulator_within_reach,
+    quiet_bodies,
+    rigid_kinetic_energies,
     shared_rotations,
     tangled_bodies,
     untangled_bodies,
@@ -104,7 +106,7 @@ SELF_CONTACT_TRAVEL_3D = 0.4 * SELF_CONTACT_THICKNESS
 
 # The status array of the self-contact kernels: list valid, candidate count,
 # overflows, tangled (the flag of gradelastic_env.sim.tangled rides along).
-_VALID, _COUNT, _OVERFLOW, _TANGLED = 0, 1, 2, 3
+_VALID, _COUNT, _OVERFLOW, _TANGLED, _UNRESOLVED = 0, 1, 2, 3, 4
 
 # The step's bookkeeping of a world (see World._allocate): index of each value
 # (module constants, so a batch's kernels can read them).
@@ -288,6 +290,21 @@ class World(WorldBase):
         self._vertex_body = np.ascontiguousarray(mesh.vertex_body, dtype=np.int64)
         # each body's first element: the warm start of its shared rotation
         self._body_first = np.unique(self._element_body, return_index=True)[1].astype(np.int64)
+        self._body_collapse = np.bincount(  # each body's share of the collapse energy
+            self._element_body[mesh.entry_element], minlength=len(self._body_first),
+            weights=0.5 * self._k[mesh.entry_element] * np.sum(self._q0**2, axis=1)
+        ) * (1.0 + self.volume_stiffness)
+        # each body's shear-wave transit, extent / sqrt(E/rho) (E V = 2 x its collapse
+        # energy without the volume term, rho V its mass): how long a fold must hold
+        # against the floors before it counts as stuck (see _after_step_tangled)
+        n_b = len(self._body_first)
+        body_mass = np.bincount(self._vertex_body, weights=np.asarray(mesh.vertex_mass),
+                                minlength=n_b)
+        rest = np.asarray(mesh.rest_positions)
+        body_extent = np.array([np.linalg.norm(np.ptp(rest[self._vertex_body == b], axis=0))
+                                for b in range(n_b)])
+        self._body_transit = body_extent * np.sqrt(
+            body_mass * (1.0 + self.volume_stiffness) / (2.0 * self._body_collapse))
         # self-contact: the surface and the element pairs it checks (empty when off).
         # 2D: surface edges and each vertex's opposite side (pair_entries (P, 3));
         # 3D: surface triangles and the floored tetrahedra (P, 4)
@@ -347,10 +364,15 @@ class World(WorldBase):
         self._sc_keys = new("sc_keys", (n_s, sorts))
         self._sc_ref = new("sc_ref", (n_s, d))
         self._sc_cand = new("sc_cand", (4 * n_s + 16, 2), np.int64)
-        self._sc_status = new("sc_status", (4,), np.int64)  # valid, count, overflows, tangled
+        self._sc_status = new("sc_status", (5,), np.int64)  # valid, count, overflows, tangled,
+        # sub-steps whose constraints were left unresolved
         # tangled states, per connected body (gradelastic_env.sim.tangled)
         n_bodies = int(self._element_body.max()) + 1
         self._body_tangled = new("body_tangled", (n_bodies,), np.int64)
+        # the bodies the manipulator let go of that still swing (see _after_step_tangled)
+        self._body_watch = np.zeros(n_bodies, dtype=bool)
+        self._stuck_from = np.full(n_bodies, np.nan)  # since when a watched body's fold holds
+        self._stuck_last = np.full(n_bodies, -np.inf)  # and when it was last seen holding
         self._rot_acc = new("rot_acc", (n_bodies, 9))
         self._clock = new("clock", (CLOCK_BUDGET + 1,))
         self._flags = new("flags", (FLAG_CAP_HITS + 1,), np.int64)
@@ -364,7 +386,8 @@ class World(WorldBase):
                       self._rest_det, self._vinc_offsets, self._vinc, self._inv_mass, self._mass)
         self._work = (self._entry_force, self._elem_energy, self._rot_scratch,
                       self._rot_cap_hits)
-        self._tangles = (self._element_body, self._body_tangled, self._body_first, self._rot_acc)
+        self._tangles = (self._element_body, self._body_tangled, self._body_first, self._rot_acc,
+                         self._vertex_body)
 
     # The step's bookkeeping, in self._clock and self._flags (see _allocate).
     @property
@@ -467,6 +490,7 @@ class World(WorldBase):
         self._summary = None
         self._sc_status[:] = 0
         self._body_tangled[:] = 0
+        self._unwatch()
         self._touching = False
         self._sync_backup_rest_offsets()
 
@@ -518,7 +542,8 @@ class World(WorldBase):
         self._sc_status[:2] = 0
         self._set_tangled_bodies(state)
         self._touching = bool(state.touching)
-        if state is not self._backup:
+        if state is not self._backup:  # (a step's retry keeps what it watched)
+            self._unwatch()
             self._sync_backup_rest_offsets()
 
     def _keep_backup(self) -> None:
@@ -573,11 +598,16 @@ class World(WorldBase):
         left by the manipulator when it stops touching a body, with an element of
         that body inside out or collapsed to below ``TANGLED_VOLUME_FLOOR`` of its
         rest area (volume) (with self-contact: or a fan or opposite-side triangle, in 3D
-        a fan or opposite-face tetrahedron, below its floor).
+        a fan or opposite-face tetrahedron, below its floor); or a body the manipulator
+        let go of that swings on into such a state and is held there, its constraints
+        unresolved, for one shear-wave transit of the body.
         Each element fitting its own rotation, such a start can settle in a local
         minimum of the model's energy that is not the rest shape; so until no
-        element of the body is below the floor and each element's own rotation is
-        within ``TANGLED_ANGLE`` of it, or until the body has come to rest (kinetic
+        element of the body is below the floor, each element's own rotation is
+        within ``TANGLED_ANGLE`` of it and (with damping) the body is calm (its elastic
+        energy and the kinetic energy of its deformation below ``TANGLED_CALM`` of its
+        collapse energy: a body let go of while it still swings fast swings back into
+        the fold), or until the body has come to rest (kinetic
         energy below ``TANGLED_SETTLED`` times the elastic: a body its surroundings
         hold deformed), and only while the manipulator is out of reach (the shared
         rotation is a way back to the rest shape for a body left alone, not a model
@@ -586,9 +616,9 @@ class World(WorldBase):
         body's energy (:func:`gradelastic_env.sim.tangled.shared_rotations`: each
         body's momentum and angular momentum are kept, and a free body's only resting
         state is the rest shape; the other bodies keep their own rotations). While
-        any body is tangled, plastic creep and the self-contact are off for the
-        whole mesh (the body must pass through itself to recover); the volume term,
-        an energy, stays on."""
+        a body is tangled, its plastic creep and its self-contact are off (it must
+        pass through itself to recover; the other bodies keep theirs); the volume
+        term, an energy, stays on."""
         return bool(self._sc_status[_TANGLED])
 
     @property
@@ -641,31 +671,87 @@ class World(WorldBase):
         self._sc_status[_VALID] = 0  # a new self-contact candidate list
         self._summary = None  # the energy changes model: measure it again
 
-    def _after_step_tangled(self, touching: bool) -> None:
-        """Untangle each relaxing body once it may (see :attr:`tangled`), and tangle
-        the bodies the manipulator has just let go of in a tangled state (a kinematic
-        circle pinning a soft body against a wall squeezes it through itself)."""
-        if self._sc_status[_TANGLED]:
-            n_b = len(self._body_tangled)
-            elastic = np.bincount(self._element_body, weights=self._elem_energy, minlength=n_b)
-            kinetic = np.bincount(self._vertex_body, minlength=n_b,
-                                  weights=0.5 * self._mass * np.einsum("ij,ij->i", self._v, self._v))
-            self._untangle(untangled_bodies(
-                elastic, kinetic, self._x, self._offsets, self._verts, self._q, self._rot,
-                self._element_body, self._body_tangled, ROTATION_TOL, self.self_contact,
-                self._sc_pair_offsets, self._sc_pair_entries))
-        if self._touching and not touching:
-            self._tangle(self._tangled_now() & (self._body_tangled == 0))
+    def _body_energies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per body: the elastic energy of the last element pass, the kinetic energy,
+        and the kinetic energy of the deformation (less the rigid motion's)."""
+        n_b = len(self._body_tangled)
+        elastic = np.bincount(self._element_body, weights=self._elem_energy, minlength=n_b)
+        kinetic = np.bincount(self._vertex_body, minlength=n_b,
+                              weights=0.5 * self._mass * np.einsum("ij,ij->i", self._v, self._v))
+        internal = kinetic - rigid_kinetic_energies(self._x, self._v, self._mass,
+                                                    self._vertex_body, n_b)
+        return elastic, kinetic, internal
 
-    def _bodies_within_reach(self, T: float) -> np.ndarray:
-        """The tangled bodies the manipulator can touch within ``T`` seconds (a mask)."""
+    def _calm_scale(self) -> np.ndarray:
+        """Per body, the collapse energy that calm is measured against
+        (:func:`~gradelastic_env.sim.tangled.calm_bodies`); without damping nothing
+        calms a body down, so every body counts as calm (infinite)."""
+        if self.damping > 0.0:
+            return self._body_collapse
+        return np.full_like(self._body_collapse, np.inf)
+
+    def _unwatch(self, bodies=slice(None)) -> None:
+        self._body_watch[bodies] = False
+        self._stuck_from[bodies] = np.nan
+        self._stuck_last[bodies] = -np.inf
+
+    def _after_step_tangled(self, touching: bool, T: float) -> None:
+        """After a step of ``T`` seconds: untangle each relaxing body once it may (see
+        :attr:`tangled`); tangle the bodies the manipulator has just let go of in a
+        tangled state (a kinematic circle pinning a soft body against a wall squeezes
+        it through itself), and those it let go of that swing on into one and stay
+        stuck in it: tangled with every constraint pass of each sub-step still
+        projecting, nothing pressing on the body, for one shear-wave transit of the
+        body, before it is calm or at rest (a body thrown fast at a still circle folds
+        after it has left it, and its own elastic forces hold the fold against the
+        floors; a pressed body's floors also stay unmet for a sub-step or two as it
+        springs back, which is not a fold)."""
+        if self._sc_status[_TANGLED]:
+            elastic, kinetic, internal = self._body_energies()
+            self._untangle(untangled_bodies(
+                elastic, kinetic, internal, self._calm_scale(), self._x, self._offsets,
+                self._verts, self._q, self._rot, self._element_body, self._body_tangled,
+                ROTATION_TOL, self.self_contact, self._sc_pair_offsets, self._sc_pair_entries))
+        if touching:
+            return
+        if self._touching:
+            self._tangle(self._tangled_now() & (self._body_tangled == 0))
+            self._unwatch()
+            self._body_watch[:] = self._body_tangled == 0
+        elif self._sc_status[_UNRESOLVED] and self._body_watch.any():
+            elastic, kinetic, internal = self._body_energies()
+            self._unwatch(quiet_bodies(elastic, kinetic, internal, self._calm_scale())
+                          | (self._body_tangled != 0))
+            held = self._tangled_now() & self._body_watch
+            t = self.time
+            # a streak holds from one step to the next (a step without unresolved
+            # constraints is not looked at: it ends the streak)
+            going = held & (self._stuck_last >= t - 1.5 * T)
+            self._stuck_from = np.where(held, np.where(going, self._stuck_from, t - T), np.nan)
+            self._stuck_last = np.where(held, t, -np.inf)
+            stuck = held & (t - self._stuck_from >= self._body_transit)
+            stuck &= ~self._bodies_within_reach(T, stuck)
+            self._tangle(stuck)
+            self._unwatch(stuck)
+
+    def _untangle_within_reach(self, T: float) -> None:
+        """Before a step of ``T`` seconds: untangle the tangled bodies the manipulator
+        may touch in it (the shared rotation is no model of contact), and watch them
+        (see :meth:`_after_step_tangled`): they are let go of in a tangled state."""
+        reach = self._bodies_within_reach(T)
+        self._untangle(reach)
+        self._body_watch |= reach
+
+    def _bodies_within_reach(self, T: float, bodies: np.ndarray | None = None) -> np.ndarray:
+        """The tangled bodies (or those of the mask ``bodies``) the manipulator can
+        touch within ``T`` seconds (a mask)."""
         reach = np.zeros(len(self._body_tangled), dtype=bool)
         m = self.manipulator
         if m is None:
             return reach
         # a cylinder reaches any height: its reach is in the horizontal plane
         axes = 2 if m.shape == "cylinder" else self.dim
-        for b in np.flatnonzero(self._body_tangled):
+        for b in np.flatnonzero(self._body_tangled if bodies is None else bodies):
             reach[b] = manipulator_within_reach(self._x[self._vertex_body == b, :axes],
                                                 self._center[:axes], m.radius, m.max_speed, T,
                                                 self.mesh.voxel_size)
@@ -727,8 +813,8 @@ class World(WorldBase):
         n_sub, dt = self.substeps_for(control_dt)
         self._check_substeps(n_sub, dt)
         T = n_sub * dt
-        if self._sc_status[_TANGLED]:  # the shared rotation is no model of contact
-            self._untangle(self._bodies_within_reach(T))
+        if self._sc_status[_TANGLED]:
+            self._untangle_within_reach(T)
         self._keep_backup()
         limit, budget, vmax0 = self._step_limit(T)
         self._summary = None
@@ -737,6 +823,7 @@ class World(WorldBase):
             dt = T / n_sub
             self._force_sum.fill(0.0)
             self._rot_cap_hits.fill(0)
+            self._sc_status[_UNRESOLVED] = 0
             args = (n_sub, dt, limit, self._travel, self._state, self._body, self._material(dt),
                     self._surroundings(), self._manipulator_bundle(),
                     self._self_contact_bundle(), self._work, self._tangles)
@@ -773,7 +860,7 @@ class World(WorldBase):
         self._summary = (end_energy, kinetic, vmax)
         self._budget = budget
         touching = contacts > 0
-        self._after_step_tangled(touching)
+        self._after_step_tangled(touching, T)
         self._touching = touching
         return StepResult(
             substeps=n_sub,
