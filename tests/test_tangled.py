@@ -298,6 +298,19 @@ def _two_squares():
     return build_mesh(grid, voxel_size=1.0, stiffness=4.0)
 
 
+def _two_squares_a_squashed():
+    """The two squares, their vertices ``A, B``, and positions with A squashed to 5%
+    of its height (tangled)."""
+    mesh = _two_squares()
+    body = np.asarray(mesh.vertex_body)
+    A, B = np.flatnonzero(body == 0), np.flatnonzero(body == 1)
+    X = np.asarray(mesh.rest_positions)
+    x = X.copy()
+    ca = X[A].mean(axis=0)
+    x[A, 1] = ca[1] + 0.05 * (X[A, 1] - ca[1])
+    return mesh, A, B, x
+
+
 def _spin(w, verts):
     x, v = np.asarray(w.positions)[verts], np.asarray(w.velocities)[verts]
     m = np.asarray(w.mesh.vertex_mass)[verts]
@@ -309,13 +322,9 @@ def test_a_tangled_body_relaxes_alone_and_leaves_the_others_untouched():
     # two separate squares: A squashed to 5% (tangled), B turned 90 degrees at rest.
     # One rotation shared over the whole mesh used to spin B up (L_B -10.6 after 11
     # steps, -26 after 111) and leave it spinning
-    mesh = _two_squares()
-    body = np.asarray(mesh.vertex_body)
-    A, B = np.flatnonzero(body == 0), np.flatnonzero(body == 1)
+    mesh, A, B, x = _two_squares_a_squashed()
     X = np.asarray(mesh.rest_positions)
-    x = X.copy()
-    ca, cb = X[A].mean(axis=0), X[B].mean(axis=0)
-    x[A, 1] = ca[1] + 0.05 * (X[A, 1] - ca[1])
+    cb = X[B].mean(axis=0)
     x[B] = cb + (X[B] - cb) @ np.array([[0.0, 1.0], [-1.0, 0.0]])
     w = World(mesh)
     w.set_positions(x)
@@ -415,13 +424,8 @@ def test_the_bodies_that_are_not_tangled_keep_their_creep_and_self_contact():
     # two squares: A squashed to 5% (tangled, relaxing with its shared rotation),
     # B plastic and thrown at a wall at 5 body lengths/s (ten times its wave speed):
     # while A is tangled, B creeps and its floors keep its elements the right way out
-    mesh = _two_squares()
-    body = np.asarray(mesh.vertex_body)
-    A, B = np.flatnonzero(body == 0), np.flatnonzero(body == 1)
+    mesh, A, B, x = _two_squares_a_squashed()
     X = np.asarray(mesh.rest_positions)
-    x = X.copy()
-    ca = X[A].mean(axis=0)
-    x[A, 1] = ca[1] + 0.05 * (X[A, 1] - ca[1])
     v = np.zeros_like(X)
     v[B, 0] = 20.0
     wall = HalfPlane((-1.0, 0.0), -(X[B, 0].max() + 0.5), 0.0)
