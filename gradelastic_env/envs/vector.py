@@ -265,7 +265,9 @@ class TabletopVectorEnv(VectorEnv):
         return tuple(out)
 
     def close_extras(self, **kwargs) -> None:
-        for e in self.envs:
+        # Gymnasium < 1.3 also closes from VectorEnv.__del__, so after an __init__ that
+        # raised (a bad keyword) there may be no copies to close.
+        for e in getattr(self, "envs", ()):
             e.close()
 
     def __repr__(self) -> str:
