@@ -4,10 +4,19 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# Ray RLlib (the [distributed] extra) pins an older gymnasium (1.2.2) than the
+# newest the package takes (.venv gets it), so it has a venv of its own, with the
+# same torch pin; `make test` runs the envs' own tests and the RLlib test there too.
+RLLIB_VENV := .venv-rllib
+RLLIB_PY := $(RLLIB_VENV)/bin/python
+RLLIB_STAMP := $(RLLIB_VENV)/.installed
+RLLIB_TESTS := tests/test_envs.py tests/test_vector.py tests/test_envs3d.py tests/test_rllib.py
 
-.PHONY: test demo install lint clean clean-cache
+.PHONY: test demo install install-rllib lint clean clean-cache
 
 install: $(STAMP)
+
+install-rllib: $(RLLIB_STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -15,8 +24,18 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-test: $(STAMP)
+$(RLLIB_STAMP): pyproject.toml constraints.txt constraints-rllib.txt
+	test -x $(RLLIB_PY) || $(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_PY) -m pip install --quiet --upgrade pip
+	$(RLLIB_PY) -m pip install --quiet -c constraints.txt -c constraints-rllib.txt \
+		-e '.[all,distributed,test]'
+	touch $(RLLIB_STAMP)
+
+# The whole suite in .venv (tests/test_rllib.py skips there: no Ray), then the envs'
+# tests on RLlib's gymnasium and the RLlib test in .venv-rllib.
+test: $(STAMP) $(RLLIB_STAMP)
 	$(PY) -m pytest -q
+	$(RLLIB_PY) -m pytest -q $(RLLIB_TESTS)
 
 # The main job: the paper's reduced sphere, then PPO on Push-v0 (1.2M steps on the native
 # batch, about 2.5 minutes of training on 2 cores), evaluated against the random policy on
@@ -41,4 +60,4 @@ clean-cache:
 	find gradelastic_env -name '*.nbi' -delete -o -name '*.nbc' -delete
 
 clean: clean-cache
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(RLLIB_VENV) build *.egg-info
