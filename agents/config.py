@@ -24,6 +24,7 @@ import yaml
 __all__ = [
     "ConfigError",
     "RUN_KEYS",
+    "BACKENDS",
     "ALGORITHMS",
     "VEC_ENVS",
     "SCHEDULES",
@@ -31,6 +32,7 @@ __all__ = [
     "load_config",
     "apply_overrides",
     "validate_config",
+    "check_env_keys",
     "algorithm_kwargs",
     "policy_kwargs",
 ]
@@ -42,6 +44,7 @@ class ConfigError(ValueError):
 
 # key -> (default, description). ``env`` and ``algo`` have no default.
 RUN_KEYS: dict[str, tuple[Any, str]] = {
+    "backend": ("sb3", "training library: one of BACKENDS (rllib: agents.rllib_config's keys)"),
     "env": (None, "registered environment id, e.g. GradElastic/Push-v0"),
     "algo": ("ppo", "algorithm: one of ALGORITHMS"),
     "env_kwargs": ({}, "keywords of gymnasium.make (scene parameters, element_budget)"),
@@ -62,6 +65,10 @@ RUN_KEYS: dict[str, tuple[Any, str]] = {
     "checkpoint_freq": (50_000, "env steps between checkpoints (0: none)"),
     "log_interval": (1, "SB3 log_interval (rollouts for PPO, episodes for SAC)"),
 }
+
+# sb3: Stable-Baselines3 in this process (the keys here); rllib: Ray RLlib's PPO on
+# env runners (agents.rllib_config.RLLIB_RUN_KEYS).
+BACKENDS = ("sb3", "rllib")
 
 # native: gym.make_vec with the id's vector entry point (sync while an id registers
 # none) under gradelastic_env.envs.sb3.SB3VecEnv, the wrappers' vector forms, VecMonitor;
@@ -214,26 +221,9 @@ def parse_schedule(key: str, value):
     )
 
 
-def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
-    """Fill defaults and check every key; returns the resolved (plain-data) config."""
-    if not isinstance(raw, dict):
-        raise ConfigError("a config must be a mapping of keys")
-    cfg = {key: copy.deepcopy(default) for key, (default, _) in RUN_KEYS.items()}
-    cfg.update(copy.deepcopy(raw))
-
-    if not isinstance(cfg["algo"], str) or cfg["algo"].lower() not in ALGORITHMS:
-        raise ConfigError(f"algo must be one of {', '.join(ALGORITHMS)}, got {cfg['algo']!r}")
-    cfg["algo"] = cfg["algo"].lower()
-    algo_cls = _algorithms()[cfg["algo"]]
-    allowed_algo = sorted(set(inspect.signature(algo_cls.__init__).parameters) - _RESERVED_ALGO_ARGS)
-    unknown = sorted(set(cfg) - set(RUN_KEYS) - set(allowed_algo))
-    if unknown:
-        raise ConfigError(
-            f"unknown config key(s) {', '.join(map(repr, unknown))} for algo {cfg['algo']!r}; "
-            f"allowed run keys: {', '.join(RUN_KEYS)}; allowed {cfg['algo']} keys: "
-            f"{', '.join(allowed_algo)}"
-        )
-
+def check_env_keys(cfg: dict[str, Any]) -> None:
+    """The keys every backend shares that say what to train on: ``env``, ``env_kwargs``,
+    ``wrappers``, ``target_step_ms`` (``cfg`` filled with defaults; fixed in place)."""
     if not isinstance(cfg["env"], str) or not cfg["env"]:
         raise ConfigError(f"env must be a registered environment id, got {cfg['env']!r}")
     import gymnasium as gym
@@ -272,6 +262,36 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
                 "give either env_kwargs.element_budget or target_step_ms, not both "
                 f"(got element_budget={budget!r}, target_step_ms={target!r})"
             )
+
+
+def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
+    """Fill defaults and check every key; returns the resolved (plain-data) config."""
+    if not isinstance(raw, dict):
+        raise ConfigError("a config must be a mapping of keys")
+    backend = raw.get("backend", RUN_KEYS["backend"][0])
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "rllib":
+        from .rllib_config import validate_rllib_config
+
+        return validate_rllib_config(raw)
+    cfg = {key: copy.deepcopy(default) for key, (default, _) in RUN_KEYS.items()}
+    cfg.update(copy.deepcopy(raw))
+
+    if not isinstance(cfg["algo"], str) or cfg["algo"].lower() not in ALGORITHMS:
+        raise ConfigError(f"algo must be one of {', '.join(ALGORITHMS)}, got {cfg['algo']!r}")
+    cfg["algo"] = cfg["algo"].lower()
+    algo_cls = _algorithms()[cfg["algo"]]
+    allowed_algo = sorted(set(inspect.signature(algo_cls.__init__).parameters) - _RESERVED_ALGO_ARGS)
+    unknown = sorted(set(cfg) - set(RUN_KEYS) - set(allowed_algo))
+    if unknown:
+        raise ConfigError(
+            f"unknown config key(s) {', '.join(map(repr, unknown))} for algo {cfg['algo']!r}; "
+            f"allowed run keys: {', '.join(RUN_KEYS)}; allowed {cfg['algo']} keys: "
+            f"{', '.join(allowed_algo)}"
+        )
+
+    check_env_keys(cfg)
 
     _int_key(cfg, "n_envs", 1)
     _int_key(cfg, "total_timesteps", 1)

@@ -5,7 +5,10 @@
 
 Rolls out N episodes of the run's environment (its resolved config, so the same
 mesh and scene) with episode ``i`` reset from seed ``S + i``, the trained policy
-seeing observations through the run's VecNormalize statistics; ``scripted`` is
+seeing observations through the run's VecNormalize statistics (an SB3 run's
+``model.zip``) or through its checkpoint's observation filter (an RLlib run's
+``model/`` checkpoint, :class:`agents.rllib_policy.RLlibPolicy`; deterministic:
+the mode of its action distribution); ``scripted`` is
 Shape3D-v0's reference policy (the press that made each episode's target,
 :class:`gradelastic_env.envs.shape3d.ScriptedPress`). Episodes run on one
 single env with the single-env form of the run's wrappers, whatever its
@@ -44,7 +47,8 @@ def parse_args(argv=None):
     p.add_argument("--video-episodes", type=int, default=3)
     p.add_argument("--policy", choices=POLICIES, default="trained")
     p.add_argument("--model", choices=("final", "best"), default="final",
-                   help="final model.zip or the eval callback's best/best_model.zip")
+                   help="final model.zip or the eval callback's best/best_model.zip (RLlib "
+                        "runs: the checkpoints model/ and best/best_model/)")
     p.add_argument("--seed", type=int, default=1_000_000, help="seed of the first episode")
     p.add_argument("--per-episode", action="store_true", help="a table row per episode")
     return p.parse_args(argv)
@@ -57,6 +61,7 @@ class _Policy:
         self.env = env
         self.model = None
         self.norm = None
+        self.rllib = None
         if kind == "random":
             env.action_space.seed(seed)
         if kind == "scripted":
@@ -68,6 +73,14 @@ class _Policy:
                                  f"{cfg['env']} with wrappers {cfg.get('wrappers') or []}")
             self.scripted = ScriptedPress(env)
         if kind != "trained":
+            return
+        if cfg.get("backend", "sb3") == "rllib":
+            from .rllib_policy import RLlibPolicy
+
+            path = run_dir / ("model" if model_name == "final" else "best/best_model")
+            if not path.exists():
+                raise FileNotFoundError(f"no RLlib checkpoint at {path}")
+            self.rllib = RLlibPolicy(path, env.observation_space, env.action_space, seed=seed)
             return
         from .config import _algorithms
 
@@ -93,6 +106,8 @@ class _Policy:
             return np.zeros(self.env.action_space.shape, dtype=np.float32)
         if self.kind == "random":
             return self.env.action_space.sample()
+        if self.rllib is not None:
+            return self.rllib(obs, deterministic=self.deterministic)
         if self.norm is not None and self.norm.norm_obs:
             obs = self.norm.normalize_obs(obs)
         action, _ = self.model.predict(obs, deterministic=self.deterministic)
@@ -219,6 +234,8 @@ def _print_table(rows, result, per_episode, log):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    from gradelastic_env.extras import MissingExtra
+
     from .common import require_training
 
     require_training("agents.evaluate")
@@ -229,7 +246,7 @@ def main(argv=None) -> int:
         result = evaluate_run(args.run_dir, args.episodes, args.policy, args.deterministic,
                               args.video, args.video_episodes, args.model, args.seed,
                               args.per_episode)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, MissingExtra) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(result))

@@ -1,7 +1,14 @@
-"""Train an SB3 agent on a GradElastic environment.
+"""Train an SB3 or RLlib agent on a GradElastic environment.
 
     python -m agents.train --config configs/agents/push_ppo.yaml [key=value ...]
         [--total-timesteps N] [--seed N] [--runs-dir runs] [--no-progress]
+        [--address HOST:PORT]
+
+A config with ``backend: rllib`` (e.g. ``configs/agents/push_rllib.yaml``) trains
+with Ray RLlib instead (:mod:`agents.rllib_train`: env runners stepping the native
+batch, on a local Ray instance, or on the running cluster at ``--address`` or
+``$RAY_ADDRESS``) into the same run-folder layout; the rest of this text is the
+SB3 backend's.
 
 Top to bottom: read the YAML config and the overrides (``n_envs=4``,
 ``env_kwargs.element_budget=40``, ``policy_kwargs.net_arch=[64,64]``), validate
@@ -56,6 +63,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--run-name", default=None, help="run folder name (default: generated)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
+    p.add_argument("--address", default=None,
+                   help="backend rllib: HOST:PORT of a running Ray cluster's head (default: "
+                        "$RAY_ADDRESS, else a new local Ray instance)")
     return p.parse_args(argv)
 
 
@@ -255,8 +265,13 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
 
 def _banner(cfg, env_info, run_dir, log=print):
     log(f"run folder: {run_dir}")
-    log(f"{cfg['env']} with {cfg['algo']} ({cfg['policy']}), {cfg['n_envs']} x {cfg['vec_env']}, "
-        f"{cfg['total_timesteps']} steps, seed {cfg['seed']}")
+    if cfg["backend"] == "rllib":
+        log(f"{cfg['env']} with RLlib {cfg['algo']}, {cfg['num_env_runners']} env runner(s) x "
+            f"{cfg['num_envs_per_env_runner']} copies (native batch), {cfg['total_timesteps']} "
+            f"steps, seed {cfg['seed']}")
+    else:
+        log(f"{cfg['env']} with {cfg['algo']} ({cfg['policy']}), {cfg['n_envs']} x "
+            f"{cfg['vec_env']}, {cfg['total_timesteps']} steps, seed {cfg['seed']}")
     log(f"mesh: {env_info['mesh']}; {env_info['elements']} elements, {env_info['vertices']} vertices "
         f"({env_info['surface_vertices']} on the surface), {env_info['substeps']} sub-steps per step; "
         f"measured {env_info['steps_per_second']:.0f} env steps/s "
@@ -268,9 +283,11 @@ def main(argv=None) -> int:
     from .common import require_training
 
     require_training("agents.train")
+    from gradelastic_env.extras import MissingExtra
+
     try:
         cfg, env_info = resolve(args.config, args.overrides, args.total_timesteps, args.seed)
-    except ConfigError as exc:
+    except (ConfigError, MissingExtra) as exc:  # MissingExtra: a backend: rllib config without Ray
         print(f"error: {exc}", file=sys.stderr)
         return 2
     from .common import env_short_name
@@ -280,10 +297,27 @@ def main(argv=None) -> int:
         time.strftime("%Y%m%d-%H%M%S"),
     ])
     run_dir = Path(args.runs_dir) / name
+    if cfg["backend"] != "rllib" and args.address is not None:
+        print("error: --address is for configs with backend: rllib (this one trains with "
+              f"{cfg['backend']} in this process)", file=sys.stderr)
+        return 2
     _banner(cfg, env_info, run_dir)
-    summary = train(cfg, env_info, run_dir, progress=not args.no_progress, verbose=args.verbose)
+    if cfg["backend"] == "rllib":
+        from .rllib_train import train_rllib
+
+        try:
+            summary = train_rllib(cfg, env_info, run_dir, address=args.address,
+                                  progress=not args.no_progress)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        model = run_dir / "model"
+    else:
+        summary = train(cfg, env_info, run_dir, progress=not args.no_progress,
+                        verbose=args.verbose)
+        model = run_dir / "model.zip"
     print(f"trained {summary['timesteps_done']} steps in {summary['train_seconds']:.1f} s "
-          f"({summary['train_steps_per_second']:.0f} steps/s); saved {run_dir / 'model.zip'}")
+          f"({summary['train_steps_per_second']:.0f} steps/s); saved {model}")
     print(f"evaluate: python -m agents.evaluate {run_dir} --episodes 100 --deterministic")
     return 130 if summary["interrupted"] else 0
 

@@ -3,7 +3,8 @@ brings it.
 
 The core install (numpy, numba, scipy, gymnasium, pyyaml, pillow) makes and steps
 every environment. The rest are extras of the package (``pyproject.toml``):
-``train`` (agents), ``plot`` (figures), ``viewer`` (the window). This module is a
+``train`` (agents), ``plot`` (figures), ``viewer`` (the window), ``distributed``
+(Ray RLlib, in an environment of its own: it pins an older gymnasium). This module is a
 leaf: it imports nothing of the package, so any layer may use it.
 """
 
@@ -24,6 +25,7 @@ EXTRAS = {
     "moviepy": "train",
     "matplotlib": "plot",
     "pygame": "viewer",
+    "ray": "distributed",
 }
 
 

@@ -161,7 +161,10 @@ def test_schedules_and_overrides():
 def test_provided_configs_validate(path):
     from agents.config import load_config
 
-    cfg = validate_config(load_config(path))
+    raw = load_config(path)
+    if raw.get("backend") == "rllib":  # checked against RLlib's own classes: needs Ray
+        pytest.importorskip("ray.rllib")
+    cfg = validate_config(raw)
     assert cfg["env"].startswith("GradElastic/")
 
 
@@ -233,3 +236,22 @@ def test_native_vec_env_takes_the_vector_entry_point_once_registered(tmp_path, c
     assert [c[0] for c in calls] == [2]  # the training env's two copies
     summary = json.loads((run / "train_summary.json").read_text())
     assert summary["vectorization_mode"] == "vector_entry_point"
+
+
+def test_rllib_backend_without_ray_names_the_extra(tmp_path, capsys):
+    """Where Ray is not installed (the main venv), an RLlib config or run folder says
+    which extra brings it instead of failing on an import."""
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("Ray is installed here (tests/test_rllib.py covers the backend)")
+    config = str(ROOT / "configs" / "agents" / "push_rllib.yaml")
+    assert train_mod.main(["--config", config, "--runs-dir", str(tmp_path)]) == 2
+    assert "pip install 'gradelastic_env[distributed]'" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+    run = tmp_path / "rllib_run"
+    run.mkdir()
+    (run / "config.yaml").write_text((ROOT / "configs" / "agents" / "push_rllib.yaml").read_text())
+    (run / "model").mkdir()
+    assert evaluate_mod.main([str(run), "--episodes", "1"]) == 2
+    assert "pip install 'gradelastic_env[distributed]'" in capsys.readouterr().err
