@@ -34,6 +34,7 @@ import math
 import os
 import shutil
 import signal
+import socket
 import time
 import warnings
 from pathlib import Path
@@ -68,6 +69,20 @@ def runtime_env() -> dict[str, Any]:
     return {"py_modules": [str(Path(__file__).resolve().parent)]}
 
 
+def _reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail fast when nothing listens at ``HOST:PORT`` (``ray.init`` would retry for
+    minutes); other forms (``auto``, ``ray://...``) are left to Ray."""
+    host, sep, port = address.rpartition(":")
+    if not sep or "://" in address or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ConfigError(f"Ray address {address}: nothing answers there ({exc}); start a cluster "
+                          "with `ray start --head --port=PORT` on the head node, or leave "
+                          "--address and RAY_ADDRESS out for a local instance") from None
+
+
 def connect(address: str | None = None, log=print) -> tuple[bool, str]:
     """Make sure Ray is running here: ``(started, where)``.
 
@@ -87,10 +102,12 @@ def connect(address: str | None = None, log=print) -> tuple[bool, str]:
     kwargs: dict[str, Any] = {"runtime_env": runtime_env(), "logging_level": "warning"}
     if target == "local":
         kwargs["include_dashboard"] = False
+    else:
+        _reachable(target)
     try:
         ray.init(address=target, **kwargs)
     except ConnectionError as exc:
-        raise ConfigError(f"--address {target}: no Ray cluster there ({exc}); start one with "
+        raise ConfigError(f"Ray address {target}: no Ray cluster there ({exc}); start one with "
                           "`ray start --head` or leave --address out for a local instance") from None
     where = "a new local Ray instance" if target == "local" else f"the Ray cluster at {target}"
     return True, where

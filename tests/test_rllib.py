@@ -178,9 +178,10 @@ def test_spread_seeds_gives_each_copy_of_each_runner_its_own_seed():
 
 
 def test_too_many_env_runners_for_the_cluster_is_refused(local_ray, tmp_path, capsys):
-    assert _train(tmp_path, "big", "num_env_runners=3") == 2
+    assert _train(tmp_path, "big", "num_env_runners=3", "train_batch_size_per_learner=192") == 2
     err = capsys.readouterr().err
-    assert "num_env_runners" in err and "3 CPUs" in err and "has 2" in err
+    assert "num_env_runners x num_cpus_per_env_runner = 3 x 1 = 3 CPUs" in err and "has 2" in err
+    assert not (tmp_path / "big").exists()  # refused before anything is written
 
 
 @pytest.mark.parametrize("override, message", [
@@ -206,3 +207,22 @@ def test_address_is_refused_for_an_sb3_config(tmp_path, capsys):
     assert train_mod.main(["--config", smoke, "--runs-dir", str(tmp_path), "--no-progress",
                            "--address", "127.0.0.1:6379"]) == 2
     assert "--address is for configs with backend: rllib" in capsys.readouterr().err
+
+
+def test_an_address_where_nothing_listens_fails_fast():
+    """--address HOST:PORT with no Ray there: a ConfigError naming the address (ray.init
+    itself retries for minutes)."""
+    import socket
+
+    from agents.rllib_train import _reachable
+
+    with socket.socket() as s:  # a port that was free a moment ago, on this machine
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(ConfigError, match=f"Ray address 127.0.0.1:{port}: nothing answers there"):
+        _reachable(f"127.0.0.1:{port}")
+    with socket.socket() as s:  # something listening: passes
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        _reachable(f"127.0.0.1:{s.getsockname()[1]}")
+    _reachable("auto")  # Ray's own forms are left to Ray

@@ -17,10 +17,14 @@ num_envs_per_env_runner: 16
 num_cpus_per_env_runner: 1
 rollout_fragment_length: 128
 normalize: {clip_obs: 10.0}   # RLlib's MeanStdFilter on observations
+# free_log_std: the policy's log std is one free parameter, as in SB3's MlpPolicy, not
+# an output of the network (RLlib's default); with the network's std the entropy
+# fell from 2.9 to -1.9 by 1.2M steps and the deterministic success stayed at 0.41.
 model:
   fcnet_hiddens: [64, 64]
   fcnet_activation: tanh
   vf_share_layers: false
+  free_log_std: true
 total_timesteps: 1200000
 seed: 0
 torch_threads: 1
