@@ -83,7 +83,7 @@ def _reachable(address: str, timeout: float = 5.0) -> None:
                           "--address and RAY_ADDRESS out for a local instance") from None
 
 
-def connect(address: str | None = None, log=print) -> tuple[bool, str]:
+def connect(address: str | None = None) -> tuple[bool, str]:
     """Make sure Ray is running here: ``(started, where)``.
 
     A Ray instance this process already joined is used as it is (``started`` is
@@ -249,7 +249,7 @@ def train_rllib(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, ad
 
     torch.set_num_threads(cfg["torch_threads"])
     run_dir = Path(run_dir)
-    started, where = connect(address, log)
+    started, where = connect(address)
     algo = None
     try:
         cluster = _check_resources(cfg)
