@@ -646,3 +646,67 @@ def test_serial_and_parallel_agree_on_a_large_3d_mesh():
     assert not np.array_equal(ws.rest_offsets, mesh.element_rest_offsets)  # plasticity ran
     for rs, rp in zip(*results):
         assert rs.energy == rp.energy and rs.substeps == rp.substeps
+
+
+def _clamped_beam(dim, **kw):
+    """A 12 x 3 (x 3) beam, its x = 0 face pinned (a clamp)."""
+    shape = (12, 3) if dim == 2 else (12, 3, 3)
+    mesh = build_mesh(np.ones(shape, dtype=bool), stiffness=2e4)
+    clamp = np.flatnonzero(mesh.rest_positions[:, 0] == 0.0)
+    g = [0.0] * (dim - 1) + [-1.0]
+    return World(mesh, gravity=g, pinned=clamp, control_dt=0.05, **kw), clamp
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_pinned_vertices_hold_a_clamped_beam(dim):
+    w, clamp = _clamped_beam(dim, table_drag=4.0)
+    rest = np.array(w.positions)
+    tip = np.flatnonzero(rest[:, 0] == rest[:, 0].max())
+    kicked = 0.1 * np.random.default_rng(0).normal(size=rest.shape)
+    w.set_positions(rest, kicked)  # pinned velocities are dropped
+    assert not w.velocities[clamp].any()
+    for _ in range(200):
+        w.step()
+    # the clamp never moves (exactly), the beam hangs from it at rest
+    assert np.array_equal(w.positions[clamp], rest[clamp])
+    assert not w.velocities[clamp].any()
+    # reached 0.23 (2D) and 0.34 (3D); Euler-Bernoulli gives 0.35 and 0.52, which a
+    # beam 3 voxels thick undercuts (tests/test_fidelity.py measures the convergence)
+    sag = rest[tip, -1].mean() - w.positions[tip, -1].mean()
+    assert 0.1 < sag < 1.0
+    assert w.kinetic_energy() < 1e-12 * w.elastic_energy()  # reached: 6e-18
+    assert w.pinned.tolist() == sorted(clamp.tolist())
+
+
+def test_pinned_vertices_do_no_work():
+    # Without damping the clamped beam swings for ever: pins take no energy out and
+    # put none in (symplectic Euler's bounded oscillation only; reached 2.7e-4)
+    w, clamp = _clamped_beam(2, self_contact=False)
+    e0 = total_energy(w)
+    energies = []
+    for _ in range(100):
+        w.step()
+        energies.append(total_energy(w))
+    assert max(energies) == pytest.approx(e0, rel=1e-3)
+    assert min(energies) == pytest.approx(e0, rel=1e-3)
+
+
+def test_pinned_vertices_follow_set_positions_and_batches():
+    from gradelastic_env.sim.batch import WorldBatch
+
+    w, clamp = _clamped_beam(2, table_drag=4.0)
+    moved = np.array(w.positions)
+    moved[clamp, 1] -= 0.5  # a prescribed displacement of the clamp
+    batch = WorldBatch(w, 2)
+    batch.worlds[1].set_positions(moved)
+    for _ in range(20):
+        batch.step()
+    assert np.array_equal(batch.worlds[0].positions[clamp], w.mesh.rest_positions[clamp])
+    assert np.array_equal(batch.worlds[1].positions[clamp], moved[clamp])
+
+
+@pytest.mark.parametrize("pinned", [[-1], [10**6], [0, 0], [0.5], "all", np.ones(3, dtype=bool),
+                                    [[0, 1]]])
+def test_invalid_pins_name_the_parameter(pinned):
+    with pytest.raises(ValueError, match="pinned must be distinct vertex ids in"):
+        World(ball(2), pinned=pinned)

@@ -112,6 +112,28 @@ CLOCK_TIME, CLOCK_ELASTIC, CLOCK_KINETIC, CLOCK_VMAX, CLOCK_BUDGET = 0, 1, 2, 3,
 FLAG_SUMMARY, FLAG_TOUCHING, FLAG_CAP_HITS = 0, 1, 2
 
 
+def _pinned_vertices(pinned, n_vertices: int) -> np.ndarray:
+    """The sorted vertex ids of ``pinned`` (ids or a boolean mask of length
+    ``n_vertices``), checked: :class:`~gradelastic_env.sim.checks.ParameterError`
+    naming ``pinned`` otherwise."""
+    allowed = (f"distinct vertex ids in [0, {n_vertices}) or a boolean mask of length "
+               f"{n_vertices}")
+    try:
+        arr = np.asarray(pinned)
+    except (TypeError, ValueError):
+        raise checks.ParameterError("pinned", allowed, pinned) from None
+    if arr.dtype == np.bool_:
+        if arr.shape != (n_vertices,):
+            raise checks.ParameterError("pinned", allowed, pinned)
+        return np.flatnonzero(arr).astype(np.int64)
+    if arr.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if (arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer) or arr.min() < 0
+            or arr.max() >= n_vertices or len(np.unique(arr)) != len(arr)):
+        raise checks.ParameterError("pinned", allowed, pinned)
+    return np.sort(arr).astype(np.int64)
+
+
 class World(WorldBase):
     """An elastic body on a gradational mesh with its surroundings.
 
@@ -138,6 +160,14 @@ class World(WorldBase):
             element and sub-step (warm started; each stops once converged to
             ``ROTATION_TOL``); the solves that hit it are counted in
             :attr:`rotation_cap_hits`.
+        pinned: vertices held still (a clamp, or a prescribed displacement): vertex
+            ids (a sequence of distinct integers in ``[0, V)``) or a boolean mask of
+            length ``V``. A pinned vertex gets no force, gravity or drag, and neither
+            the manipulator nor the self-contact moves it (inverse mass 0, which the
+            kernels treat as kinematic); its velocity is kept at zero, so it stays
+            where :meth:`reset` (the rest position) or :meth:`set_positions` puts it
+            (place it outside the floor and walls: a half-plane still projects any
+            vertex out of itself). Default: none.
         manipulator: :class:`Manipulator` or ``None``. It is resolved against every
             element side (2D) or face (3D, :func:`~gradelastic_env.sim.faces.conforming_faces`),
             not only the surface, so it cannot get inside the body; in 3D its
@@ -183,6 +213,7 @@ class World(WorldBase):
         safety_factor: float = 0.5,
         rotation_iterations: int = ROTATION_ITERATIONS,
         manipulator: Manipulator | None = None,
+        pinned: Sequence[int] | np.ndarray = (),
         parallel: bool = False,
         energy_blowup: float = 1e3,
         self_contact: bool | None = None,
@@ -202,7 +233,9 @@ class World(WorldBase):
         self.parallel = checks.boolean("parallel", parallel)
         self_contact = checks.boolean("self_contact", self_contact, allow_none=True)
         self.self_contact = True if self_contact is None else self_contact
+        self.pinned = _pinned_vertices(pinned, mesh.n_vertices)
         self._pack_mesh(mesh)
+        self._inv_mass[self.pinned] = 0.0
         self._allocate()
         self.reset()
         self._omega = max_frequency(self._verts, self._k[mesh.entry_element], self._inv_mass,
@@ -558,6 +591,7 @@ class World(WorldBase):
         element inside out or collapsed): then it relaxes with one shared rotation
         until it is untangled (:attr:`tangled`)."""
         self._place(positions, velocities)
+        self._v[self.pinned] = 0.0
         self._summary = None
         self._sc_status[:2] = 0
         self._body_tangled[:] = 0
