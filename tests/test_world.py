@@ -691,6 +691,15 @@ def test_pinned_vertices_do_no_work():
     assert min(energies) == pytest.approx(e0, rel=1e-3)
 
 
+def test_pinned_vertices_stay_pinned_through_set_material():
+    w, clamp = _clamped_beam(2, table_drag=4.0)
+    w.set_material(density=2.0, stiffness=1e4)
+    for _ in range(20):
+        w.step()
+    assert np.array_equal(w.positions[clamp], w.mesh.rest_positions[clamp])
+    assert w.positions[:, 1].min() < w.mesh.rest_positions[:, 1].min() - 0.1  # it sags
+
+
 def test_pinned_vertices_follow_set_positions_and_batches():
     from gradelastic_env.sim.batch import WorldBatch
 

@@ -413,6 +413,7 @@ class World(WorldBase):
             k = np.ascontiguousarray(mesh.element_stiffness, dtype=np.float64)
             mass = np.asarray(mesh.vertex_mass, dtype=np.float64)
             inv_mass = np.where(mass > 0, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
+            inv_mass[self.pinned] = 0.0  # pinned vertices stay pinned
             mass_share = mesh.density * np.asarray(mesh.element_volume) / np.diff(self._offsets)
             material = (mesh, k, mass, inv_mass, mass_share, vs)
         m = self.manipulator
