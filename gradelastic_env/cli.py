@@ -63,26 +63,39 @@ def _build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser(
         "bench",
         help="measure (perf: simulator speed; env: env steps/s; accuracy: error against run "
-        "time; stability: the stress sweep)",
+        "time; stability: the stress sweep; fidelity: the model against a finite-element "
+        "solution and Hertz, with its run time)",
     )
-    bench.add_argument("what", choices=("perf", "env", "accuracy", "stability"))
+    bench.add_argument("what", choices=("perf", "env", "accuracy", "stability", "fidelity"))
     bench.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     bench.add_argument("--quick", action="store_true", help="smaller sizes and shorter runs")
     bench.add_argument("--out", metavar="DIR", default=None,
-                       help="accuracy: folder for accuracy.json, accuracy.md, accuracy.png")
+                       help="accuracy: folder for accuracy.json, accuracy.md, accuracy.png; "
+                       "fidelity: for fidelity.json, fidelity.md, fidelity.png")
     return parser
 
 
 def _run_bench(args: argparse.Namespace) -> int:
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
-    if args.what == "accuracy":
+    if args.what in ("accuracy", "fidelity"):
         if args.out is None:
-            raise ValueError("bench accuracy needs --out DIR")
-        from .bench.accuracy import run_accuracy
+            raise ValueError(f"bench {args.what} needs --out DIR")
+        if args.what == "accuracy":
+            from .bench.accuracy import run_accuracy
 
-        result = run_accuracy(args.out, quick=args.quick, log=log)
+            result = run_accuracy(args.out, quick=args.quick, log=log)
+        else:
+            from .extras import require
+
+            # before any work, each with its install line
+            require("skfem", "bench fidelity")
+            require("matplotlib", "the fidelity plot")
+            from .bench.fidelity import run_fidelity
+
+            result = run_fidelity(args.out, quick=args.quick, log=log)
     elif args.out is not None:
-        raise ValueError(f"--out applies to 'bench accuracy', not to 'bench {args.what}'")
+        raise ValueError(f"--out applies to 'bench accuracy' and 'bench fidelity', not to "
+                         f"'bench {args.what}'")
     elif args.what == "stability":
         from .bench.stability import run_stability
 

@@ -3,7 +3,8 @@ brings it.
 
 The core install (numpy, numba, scipy, gymnasium, pyyaml, pillow) makes and steps
 every environment. The rest are extras of the package (``pyproject.toml``):
-``train`` (agents), ``plot`` (figures), ``viewer`` (the window). This module is a
+``train`` (agents), ``plot`` (figures), ``viewer`` (the window), ``fidelity``
+(the finite-element reference of ``gradelastic bench fidelity``). This module is a
 leaf: it imports nothing of the package, so any layer may use it.
 """
 
@@ -23,6 +24,7 @@ EXTRAS = {
     "rich": "train",
     "moviepy": "train",
     "matplotlib": "plot",
+    "skfem": "fidelity",
     "pygame": "viewer",
 }
 

@@ -30,7 +30,7 @@ class NoExtras:
     # the core install: none of the extras' modules can be imported
 
     blocked = ("stable_baselines3", "torch", "tensorboard", "tqdm", "rich", "moviepy",
-               "matplotlib", "pygame")
+               "matplotlib", "pygame", "skfem")
 
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] in self.blocked:
