@@ -48,7 +48,7 @@ over :data:`FORCE_WINDOW` steps, see :meth:`_Case.settle`).
 Reported per case: ``error_vs_fem = |model - FEM| / |FEM|`` and
 ``seconds_per_sim_second``, the wall seconds of the ``step`` calls per simulated
 second of that run (the minimum over repeats while the runs take under 1 s, at most
-3; one thread, on a shared machine).
+3; one thread; the process's CPU seconds beside it, as the machine may be shared).
 """
 
 from __future__ import annotations
@@ -168,7 +168,8 @@ def fem_reference(scene: Scene, quick: bool = False) -> dict:
                               levels)
         quantity = "mean vertical displacement of the free end face [m]"
     elif scene.name == "compression":
-        levels = (2, 4) if quick else ((4, 8, 16, 32) if scene.dim == 2 else (4, 8, 16))
+        # (3D at 16 cells would be 212k DOFs: minutes of a direct solve; 4 -> 8 moves 0.1%)
+        levels = (2, 4) if quick else ((4, 8, 16, 32) if scene.dim == 2 else (4, 8))
         result = fem.converge(lambda r: fem.compression_bulge(size, E, nu, COMPRESSION_STRAIN, r),
                               levels)
         quantity = "outward displacement of a side face's centre [m]"
@@ -281,7 +282,7 @@ class _Case:
         world.reset()
         world.set_positions(self.start)
         indent = self.scene.name == "indentation"
-        wall = 0.0
+        wall = cpu = 0.0
         values = []
         calm = 0
         steps = 0
@@ -293,9 +294,10 @@ class _Case:
                 if steps <= self.ramp_steps:
                     v[-1] = -self.indenter_speed
                 world.manipulator_velocity = v
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = world.step()
             wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
             substeps = max(substeps, result.substeps)
             if indent:
                 values.append(float(abs(result.contact_force[-1])))
@@ -313,7 +315,7 @@ class _Case:
             if settled:
                 break
         value = float(np.mean(values[-FORCE_WINDOW:])) if indent else values[-1]
-        return {"value": value, "wall": wall, "simulated_seconds": float(world.time),
+        return {"value": value, "wall": wall, "cpu": cpu, "simulated_seconds": float(world.time),
                 "steps": steps, "substeps": substeps, "settled": settled}
 
 
@@ -328,6 +330,7 @@ def run_case(scene: Scene, model: str, voxels: int, fem_value: float, omega: flo
         runs.append(case.settle(world))
     first = runs[0]
     sps = min(r["wall"] / r["simulated_seconds"] for r in runs)
+    cps = min(r["cpu"] / r["simulated_seconds"] for r in runs)
     return {
         "scene": scene.name,
         "dim": scene.dim,
@@ -335,6 +338,7 @@ def run_case(scene: Scene, model: str, voxels: int, fem_value: float, omega: flo
         "voxels": int(voxels),
         "error_vs_fem": abs(first["value"] - fem_value) / abs(fem_value),
         "seconds_per_sim_second": float(sps),
+        "cpu_seconds_per_sim_second": float(cps),
         "value": first["value"],
         "fem_value": float(fem_value),
         "ratio_to_fem": first["value"] / fem_value,
@@ -383,8 +387,9 @@ def summary(runs: list[dict]) -> list[dict]:
                     continue
                 gap = 100.0 * (g1["error_vs_fem"] - r["error_vs_fem"])
                 speedup = r["seconds_per_sim_second"] / g1["seconds_per_sim_second"]
+                cpu = r["cpu_seconds_per_sim_second"] / g1["cpu_seconds_per_sim_second"]
                 row["grade1"].append({"voxels": r["voxels"], "error_points_above_reference": gap,
-                                      "speedup": speedup,
+                                      "speedup": speedup, "cpu_speedup": cpu,
                                       "within_2_points": bool(gap <= 2.0),
                                       "at_least_4x": bool(speedup >= 4.0)})
             out.append(row)
@@ -404,7 +409,7 @@ def _fmt(v) -> str:
 
 
 TABLE_COLUMNS = ("model", "voxels", "elements", "vertices", "substeps", "value", "error_vs_fem",
-                 "seconds_per_sim_second", "speedup")
+                 "seconds_per_sim_second", "cpu_seconds_per_sim_second", "speedup")
 
 
 def markdown(doc: dict) -> str:
@@ -419,10 +424,11 @@ def markdown(doc: dict) -> str:
              f"(FEM {s['fem_seconds']:.0f} s, calibration {s['calibration_seconds']:.0f} s).", ""]
     lines += ["## Targets (issue 15)", "",
               "| scene | dim | reference error at the finest | shrinks with resolution | "
-              "grade 1: points above the reference (speed-up), by voxels |", "|---|---|---|---|---|"]
+              "grade 1: voxels: points above the reference (speed-up wall / CPU) |",
+              "|---|---|---|---|---|"]
     for t in doc["targets"]:
         g1 = ", ".join(f"{g['voxels']}: {g['error_points_above_reference']:+.2f} "
-                       f"({g['speedup']:.1f}x)" for g in t["grade1"])
+                       f"({g['speedup']:.1f}x / {g['cpu_speedup']:.1f}x)" for g in t["grade1"])
         lines.append(f"| {t['scene']} | {t['dim']}D | {100 * t['reference_error_finest']:.2f}% | "
                      f"{_fmt(t['reference_error_shrinks'])} | {g1} |")
     lines.append("")
@@ -438,13 +444,16 @@ def markdown(doc: dict) -> str:
             if f.get("hertz_force") is not None:
                 lines[-1] += (f" Hertz (half-space): {f['hertz_force']:.4g} N, so the block is "
                               f"{f['value'] / f['hertz_force']:.3f}x as stiff as a half-space.")
-            lines[-1] += (f" Contact radius: FEM {1000 * f['contact_radius']:.2f} mm, Hertz for the "
-                          f"FEM's force {1000 * f['hertz_contact_radius']:.2f} mm.")
+            lines[-1] += (f" Contact radius: FEM {1000 * f['contact_radius']:.2f} mm (its last "
+                          f"node in contact), Hertz for the FEM's force "
+                          f"{1000 * f['hertz_contact_radius']:.2f} mm.")
         lines += ["", "| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
         for r in runs:
             ref = next(x for x in runs if x["model"] == "reference" and x["voxels"] == r["voxels"])
             cells = dict(r, speedup=ref["seconds_per_sim_second"] / r["seconds_per_sim_second"])
             row = [_fmt(cells[c]) for c in TABLE_COLUMNS]
+            row[TABLE_COLUMNS.index("value")] = f"{r['value']:.6g}"
+            row[TABLE_COLUMNS.index("error_vs_fem")] = f"{100 * r['error_vs_fem']:.2f}%"
             if not r["settled"]:
                 row[0] += " (not settled)"
             lines.append("| " + " | ".join(row) + " |")
@@ -468,6 +477,9 @@ def plot(doc: dict, path: Path) -> None:
     from matplotlib.ticker import FuncFormatter, NullFormatter
 
     percent = FuncFormatter(lambda v, _: f"{100 * v:.2g}%")
+    # minor ticks labelled at 2, 3 and 5 times a power of ten only
+    some = FuncFormatter(lambda v, _: f"{100 * v:.2g}%" if v > 0 and round(
+        v / 10 ** math.floor(math.log10(v) + 1e-9)) in (2, 3, 5) else "")
     panels = [(f["scene"], f["dim"]) for f in doc["fem"]]
     cols = min(3, len(panels))
     nrows = math.ceil(len(panels) / cols)
@@ -489,11 +501,11 @@ def plot(doc: dict, path: Path) -> None:
                 for r, xi, yi in zip(rs, x, y):
                     ax.annotate(str(r["voxels"]), (xi, yi), textcoords="offset points",
                                 xytext=(4, 4), fontsize=7)
-        # errors in percent, with the minor ticks labelled (a panel may span less than
-        # a decade)
+        # errors in percent, with some minor ticks labelled (a panel may span less
+        # than a decade)
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.yaxis.set_major_formatter(percent)
-        ax.yaxis.set_minor_formatter(percent)
+        ax.yaxis.set_minor_formatter(some)
         ax.tick_params(axis="y", which="minor", labelsize=6)
         ax.set_title(f"{dim}D {scene}")
         ax.set_xlabel("wall seconds per simulated second")
