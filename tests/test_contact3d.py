@@ -394,3 +394,36 @@ def test_the_baseline_models_refuse_a_cylinder():
     with pytest.raises(ParameterError, match="manipulator.shape"):
         MassSpringWorld(mesh, manipulator=Manipulator(radius=0.2, position=(-0.5, 0.5, 0.5),
                                                       shape="cylinder"))
+
+
+@pytest.mark.parametrize("tri", [
+    [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]],   # ab of zero length
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]],   # ac of zero length
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]],   # bc of zero length
+    [[0.3, 0.2, 0.1]] * 3,                                   # a point
+])
+def test_closest_point_of_a_collapsed_triangle_is_on_it(tri):
+    # a body squashed flat (a tangled start) has triangles of zero area; the listing
+    # of self-contact pairs asks for their closest points (it divided 0 by 0). For
+    # such a triangle the answer is a point of it (barycentric, finite), not
+    # necessarily the closest
+    from gradelastic_env.sim.contact import _closest_on_triangle
+
+    t = np.array(tri)
+    for p in ([0.5, 0.7, -0.2], [2.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.3, 0.2, 0.1]):
+        u, s, w = _closest_on_triangle(*p, *t.ravel())
+        assert all(math.isfinite(c) and c >= 0.0 for c in (u, s, w))
+        assert u + s + w == pytest.approx(1.0, abs=1e-15)
+
+
+def test_a_3d_body_squashed_flat_steps_with_its_self_contact_on():
+    mesh = build_mesh(make_shape("ball", 3, 8), voxel_size=1.0 / 8, stiffness=4.0)
+    X = np.asarray(mesh.rest_positions)
+    x = X.copy()
+    x[:, 2] = X[:, 2].mean()  # zero height: every horizontal surface triangle collapses
+    w = World(mesh, damping=8.0)
+    w.set_positions(x)
+    assert w.tangled and w.self_contact
+    for _ in range(5):
+        w.step()
+    assert np.all(np.isfinite(w.positions))

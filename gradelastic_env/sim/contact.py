@@ -490,7 +490,9 @@ def circle_contact_sides(
 @njit(cache=True)
 def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Barycentric coordinates ``(u, v, w)`` of the point of triangle ``abc``
-    closest to ``p`` (Ericson, *Real-Time Collision Detection*, §5.1.5)."""
+    closest to ``p`` (Ericson, *Real-Time Collision Detection*, §5.1.5); of a
+    degenerate triangle (an edge of zero length: a body squashed flat), a point of it,
+    not necessarily the closest."""
     abx = bx - ax
     aby = by - ay
     abz = bz - az
@@ -512,8 +514,9 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     if d3 >= 0.0 and d4 <= d3:
         return 0.0, 1.0, 0.0  # vertex b
     vc = d1 * d4 - d3 * d2
+    # (an edge's denominator is 0 only for an edge of zero length: its first end)
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        s = d1 / (d1 - d3)
+        s = d1 / (d1 - d3) if d1 > d3 else 0.0
         return 1.0 - s, s, 0.0  # edge ab
     cpx = px - cx
     cpy = py - cy
@@ -524,11 +527,12 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
         return 0.0, 0.0, 1.0  # vertex c
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        s = d2 / (d2 - d6)
+        s = d2 / (d2 - d6) if d2 > d6 else 0.0
         return 1.0 - s, 0.0, s  # edge ac
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        s = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        den = (d4 - d3) + (d5 - d6)
+        s = (d4 - d3) / den if den > 0.0 else 0.0
         return 0.0, 1.0 - s, s  # edge bc
     total = va + vb + vc
     if not total != 0.0:  # degenerate (zero-area) triangle that slipped through
