@@ -4,6 +4,7 @@ element budget (given, or derived from a target step time), the speed probe."""
 from __future__ import annotations
 
 import math
+import signal
 from typing import Any
 
 import numpy as np
@@ -158,3 +159,31 @@ def budget_for_step_time(env_id: str, env_kwargs: dict[str, Any], target_ms: flo
 
 def episode_seeds(base: int, n: int) -> np.ndarray:
     return base + np.arange(n)
+
+
+class SaveOnInterrupt:
+    """A training loop's block that Ctrl-C (also when started in the background, where
+    SIGINT is inherited as ignored) and SIGTERM (e.g. ``timeout``) end early instead of
+    killing the run, so the caller saves the model after it; ``interrupted`` tells
+    whether they did. The previous signal handlers are back after the block."""
+
+    def __init__(self, log):
+        self.log = log
+        self.interrupted = False
+        self._previous = {}
+
+    def __enter__(self):
+        def stop(signum, frame):
+            raise KeyboardInterrupt
+
+        self._previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        if kind is not None and issubclass(kind, KeyboardInterrupt):
+            self.interrupted = True
+            self.log("\ninterrupted: saving the model before leaving")
+            return True
+        return False

@@ -202,6 +202,31 @@ def _int_key(cfg, key, minimum):
         raise ConfigError(f"{key} must be an integer >= {minimum}, got {value!r}")
 
 
+# The integer run keys both backends take, with their smallest allowed values.
+COMMON_INT_KEYS = (("total_timesteps", 1), ("seed", 0), ("torch_threads", 1), ("eval_freq", 0),
+                   ("eval_episodes", 1), ("checkpoint_freq", 0))
+
+
+def check_common_int_keys(cfg: dict[str, Any]) -> None:
+    """The integer run keys of :data:`COMMON_INT_KEYS` (either backend)."""
+    for key, minimum in COMMON_INT_KEYS:
+        _int_key(cfg, key, minimum)
+
+
+def check_normalize(cfg: dict[str, Any], allowed, where: str = ""):
+    """``cfg["normalize"]``: a bool, or a mapping of the ``allowed`` keys (``where``
+    follows "unknown normalize key(s) ..." in the error). Returns it."""
+    norm = cfg["normalize"]
+    if isinstance(norm, dict):
+        bad = sorted(set(norm) - set(allowed))
+        if bad:
+            raise ConfigError(f"unknown normalize key(s) {', '.join(map(repr, bad))}{where}; "
+                              f"allowed: {', '.join(allowed)}")
+    elif not isinstance(norm, bool):
+        raise ConfigError(f"normalize must be true, false or a mapping, got {norm!r}")
+    return norm
+
+
 def parse_schedule(key: str, value):
     """A number, or ``<name>_<number>`` with ``name`` in :data:`SCHEDULES`."""
     if _is_number(value):
@@ -294,26 +319,12 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
     check_env_keys(cfg)
 
     _int_key(cfg, "n_envs", 1)
-    _int_key(cfg, "total_timesteps", 1)
-    _int_key(cfg, "seed", 0)
-    _int_key(cfg, "torch_threads", 1)
-    _int_key(cfg, "eval_freq", 0)
-    _int_key(cfg, "eval_episodes", 1)
-    _int_key(cfg, "checkpoint_freq", 0)
+    check_common_int_keys(cfg)
     _int_key(cfg, "log_interval", 1)
     if cfg["vec_env"] not in VEC_ENVS:
         raise ConfigError(f"vec_env must be one of {', '.join(VEC_ENVS)}, got {cfg['vec_env']!r}")
 
-    norm = cfg["normalize"]
-    if isinstance(norm, dict):
-        bad = sorted(set(norm) - set(NORMALIZE_KEYS))
-        if bad:
-            raise ConfigError(
-                f"unknown normalize key(s) {', '.join(map(repr, bad))}; allowed: "
-                f"{', '.join(NORMALIZE_KEYS)}"
-            )
-    elif not isinstance(norm, bool):
-        raise ConfigError(f"normalize must be true, false or a mapping, got {norm!r}")
+    check_normalize(cfg, NORMALIZE_KEYS)
 
     if not isinstance(cfg["policy"], str) or cfg["policy"] not in algo_cls.policy_aliases:
         raise ConfigError(

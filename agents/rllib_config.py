@@ -32,7 +32,16 @@ from typing import Any
 
 from gradelastic_env.extras import require
 
-from .config import SCHEDULES, ConfigError, _int_key, _is_int, _is_number, check_env_keys
+from .config import (
+    SCHEDULES,
+    ConfigError,
+    _int_key,
+    _is_int,
+    _is_number,
+    check_common_int_keys,
+    check_env_keys,
+    check_normalize,
+)
 
 __all__ = ["RLLIB_RUN_KEYS", "PPO_KEYS", "validate_rllib_config", "algorithm_config",
            "ppo_training_kwargs", "register"]
@@ -126,28 +135,17 @@ def validate_rllib_config(raw: dict[str, Any]) -> dict[str, Any]:
     _int_key(cfg, "num_env_runners", 0)
     _int_key(cfg, "num_envs_per_env_runner", 1)
     _int_key(cfg, "num_cpus_per_env_runner", 1)
-    _int_key(cfg, "total_timesteps", 1)
-    _int_key(cfg, "seed", 0)
-    _int_key(cfg, "torch_threads", 1)
-    _int_key(cfg, "eval_freq", 0)
-    _int_key(cfg, "eval_episodes", 1)
-    _int_key(cfg, "checkpoint_freq", 0)
+    check_common_int_keys(cfg)
     fragment = cfg["rollout_fragment_length"]
     if fragment != "auto" and not (_is_int(fragment) and fragment >= 1):
         raise ConfigError(f"rollout_fragment_length must be 'auto' or an integer >= 1, "
                           f"got {fragment!r}")
 
-    norm = cfg["normalize"]
+    norm = check_normalize(cfg, NORMALIZE_KEYS, " for backend rllib")
     if isinstance(norm, dict):
-        bad = sorted(set(norm) - set(NORMALIZE_KEYS))
-        if bad:
-            raise ConfigError(f"unknown normalize key(s) {', '.join(map(repr, bad))} for backend "
-                              f"rllib; allowed: {', '.join(NORMALIZE_KEYS)}")
         clip = norm.get("clip_obs", 10.0)
         if clip is not None and (not _is_number(clip) or clip <= 0):
             raise ConfigError(f"normalize.clip_obs must be a positive number or null, got {clip!r}")
-    elif not isinstance(norm, bool):
-        raise ConfigError(f"normalize must be true, false or a mapping, got {norm!r}")
 
     model = cfg["model"]
     if model is None:

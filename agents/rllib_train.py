@@ -33,7 +33,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import socket
 import time
 import warnings
@@ -287,6 +286,8 @@ def train_rllib(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, ad
 
 
 def _loop(algo, cfg, run_dir: Path, progress: bool, log) -> dict[str, Any]:
+    from .common import SaveOnInterrupt
+
     logs = _Logs(run_dir, cfg["env"], log)
     recent = collections.deque(maxlen=100)  # (return, length, success), as SB3's ep_info_buffer
     evals: dict[str, list] = {"timesteps": [], "results": [], "ep_lengths": [], "successes": []}
@@ -323,67 +324,58 @@ def _loop(algo, cfg, run_dir: Path, progress: bool, log) -> dict[str, Any]:
         else:
             shutil.rmtree(candidate)
 
-    def stop(signum, frame):
-        raise KeyboardInterrupt
-
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    interrupted = False
     start = time.perf_counter()
-    try:
-        while steps < total:
-            result = algo.train()
-            iteration += 1
-            before, steps = steps, int(result["num_env_steps_sampled_lifetime"])
-            elapsed = time.perf_counter() - start
-            runner_results = result.get("env_runners", {})
-            t = round(time.time() - logs.t_start, 6)
-            for e in _episodes(runner_results):
-                logs.monitor.writerow({"r": round(e["r"], 6), "l": e["l"], "t": t,
-                                       "is_success": e["is_success"]})
-                recent.append((e["r"], e["l"], e["is_success"]))
-                n_episodes += 1
-            learner = result.get("learners", {}).get("default_policy", {})
-            timers = result.get("timers", {})
-            row = {
-                "iteration": iteration, "timesteps": steps, "time_s": round(elapsed, 3),
-                "fps": steps / elapsed if elapsed > 0 else None, "episodes": n_episodes,
-                "ep_rew_mean": float(np.mean([e[0] for e in recent])) if recent else None,
-                "ep_len_mean": float(np.mean([e[1] for e in recent])) if recent else None,
-                "success_rate": float(np.mean([e[2] for e in recent])) if recent else None,
-                "policy_loss": _number(learner.get("policy_loss")),
-                "vf_loss": _number(learner.get("vf_loss")),
-                "entropy": _number(learner.get("entropy")),
-                "mean_kl": _number(learner.get("mean_kl_loss")),
-                "vf_explained_var": _number(learner.get("vf_explained_var")),
-                "lr": _number(learner.get("default_optimizer_learning_rate")),
-                "sample_s": _number(timers.get("env_runner_sampling_timer")),
-                "learn_s": _number(timers.get("learner_update_timer")),
-            }
-            logs.progress.writerow(row)
-            for key, name in (("ep_rew_mean", "rollout/ep_rew_mean"),
-                              ("ep_len_mean", "rollout/ep_len_mean"),
-                              ("success_rate", "rollout/success_rate"), ("fps", "time/fps")):
-                logs.scalar(name, row[key], steps)
-            for key, name in LEARNER_SCALARS.items():
-                logs.scalar(name, _number(learner.get(key)), steps)
-            freq = cfg["checkpoint_freq"]
-            if freq > 0 and steps // freq > before // freq:
-                save(run_dir / "checkpoints" / f"model_{steps}_steps")
-            freq = cfg["eval_freq"]
-            if freq > 0 and steps // freq > before // freq:
-                evaluate(steps)
-            logs.flush()
+    with SaveOnInterrupt(log) as run:
+        try:
+            while steps < total:
+                result = algo.train()
+                iteration += 1
+                before, steps = steps, int(result["num_env_steps_sampled_lifetime"])
+                elapsed = time.perf_counter() - start
+                runner_results = result.get("env_runners", {})
+                t = round(time.time() - logs.t_start, 6)
+                for e in _episodes(runner_results):
+                    logs.monitor.writerow({"r": round(e["r"], 6), "l": e["l"], "t": t,
+                                           "is_success": e["is_success"]})
+                    recent.append((e["r"], e["l"], e["is_success"]))
+                    n_episodes += 1
+                learner = result.get("learners", {}).get("default_policy", {})
+                timers = result.get("timers", {})
+                row = {
+                    "iteration": iteration, "timesteps": steps, "time_s": round(elapsed, 3),
+                    "fps": steps / elapsed if elapsed > 0 else None, "episodes": n_episodes,
+                    "ep_rew_mean": float(np.mean([e[0] for e in recent])) if recent else None,
+                    "ep_len_mean": float(np.mean([e[1] for e in recent])) if recent else None,
+                    "success_rate": float(np.mean([e[2] for e in recent])) if recent else None,
+                    "policy_loss": _number(learner.get("policy_loss")),
+                    "vf_loss": _number(learner.get("vf_loss")),
+                    "entropy": _number(learner.get("entropy")),
+                    "mean_kl": _number(learner.get("mean_kl_loss")),
+                    "vf_explained_var": _number(learner.get("vf_explained_var")),
+                    "lr": _number(learner.get("default_optimizer_learning_rate")),
+                    "sample_s": _number(timers.get("env_runner_sampling_timer")),
+                    "learn_s": _number(timers.get("learner_update_timer")),
+                }
+                logs.progress.writerow(row)
+                for key, name in (("ep_rew_mean", "rollout/ep_rew_mean"),
+                                  ("ep_len_mean", "rollout/ep_len_mean"),
+                                  ("success_rate", "rollout/success_rate"), ("fps", "time/fps")):
+                    logs.scalar(name, row[key], steps)
+                for key, name in LEARNER_SCALARS.items():
+                    logs.scalar(name, _number(learner.get(key)), steps)
+                freq = cfg["checkpoint_freq"]
+                if freq > 0 and steps // freq > before // freq:
+                    save(run_dir / "checkpoints" / f"model_{steps}_steps")
+                freq = cfg["eval_freq"]
+                if freq > 0 and steps // freq > before // freq:
+                    evaluate(steps)
+                logs.flush()
+                if bar is not None:
+                    bar.update(min(steps, total) - bar.n)
+        finally:
             if bar is not None:
-                bar.update(min(steps, total) - bar.n)
-    except KeyboardInterrupt:
-        interrupted = True
-        log("\ninterrupted: saving the model before leaving")
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if bar is not None:
-            bar.close()
-        logs.close()
+                bar.close()
+            logs.close()
     wall = time.perf_counter() - start
     save(run_dir / "model")
     return {
@@ -396,7 +388,7 @@ def _loop(algo, cfg, run_dir: Path, progress: bool, log) -> dict[str, Any]:
         "iterations": iteration,
         "train_seconds": wall,
         "train_steps_per_second": steps / wall if wall > 0 else None,
-        "interrupted": interrupted,
+        "interrupted": run.interrupted,
         "num_env_runners": cfg["num_env_runners"],
         "num_envs_per_env_runner": cfg["num_envs_per_env_runner"],
         "vectorization_mode": "vector_entry_point",

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import signal
 import sys
 import time
 from pathlib import Path
@@ -162,6 +161,7 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from .common import SaveOnInterrupt
     from .config import _algorithms
 
     torch.set_num_threads(cfg["torch_threads"])
@@ -210,15 +210,8 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
         if isinstance(venv, VecNormalize):
             venv.save(str(run_dir / "vecnormalize.pkl"))
 
-    def stop(signum, frame):
-        raise KeyboardInterrupt
-
-    # Ctrl-C (also when started in the background, where SIGINT is inherited as
-    # ignored) and SIGTERM (e.g. `timeout`) save the model before leaving.
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    interrupted = False
     start = time.perf_counter()
-    try:
+    with SaveOnInterrupt(log) as run:
         model.learn(
             total_timesteps=cfg["total_timesteps"],
             callback=CallbackList(callbacks),
@@ -226,12 +219,6 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
             tb_log_name="run",
             progress_bar=progress,
         )
-    except KeyboardInterrupt:
-        interrupted = True
-        log("\ninterrupted: saving the model before leaving")
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     wall = time.perf_counter() - start
     save()
     summary = {
@@ -242,7 +229,7 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
         "timesteps_done": int(model.num_timesteps),
         "train_seconds": wall,
         "train_steps_per_second": model.num_timesteps / wall if wall > 0 else None,
-        "interrupted": interrupted,
+        "interrupted": run.interrupted,
         "vec_env": cfg["vec_env"],
         "vectorization_mode": getattr(venv.unwrapped, "vectorization_mode", None),
         "best_model": str(run_dir / "best" / "best_model.zip") if eval_env is not None else None,

@@ -125,34 +125,20 @@ def test_randomized_push_is_bit_identical_to_sync_vector_env(mode):
     sync.close()
 
 
-def test_randomized_shape_is_bit_identical_to_sync_vector_env():
-    ranges = {**_RANDOMIZE_2D, "young_modulus": [8000.0, 30000.0], "density": [1200, 1800],
-              "manipulator_radius": [0.08, 0.14]}
-    native, sync = _native_and_sync("GradElastic/Shape-v0", AutoresetMode.NEXT_STEP,
-                                    max_episode_steps=6, randomize=ranges)
-    seen = _run_both(native, sync, 14, seed=3)
-    assert seen["truncated"] > 0
-    native.close()
-    sync.close()
-
-
-def test_randomized_push3d_is_bit_identical_to_sync_vector_env():
-    """The 3D copies settle again on the table at a reset with a drawn material."""
-    ranges = {**_RANDOMIZE_3D, "young_modulus": [2500.0, 8000.0]}
-    native, sync = _native_and_sync("GradElastic/Push3D-v0", AutoresetMode.NEXT_STEP,
-                                    max_episode_steps=6, goal_tolerance=0.6, randomize=ranges)
-    seen = _run_both(native, sync, 14)
-    assert seen["truncated"] > 0
-    native.close()
-    sync.close()
-
-
-def test_randomized_shape3d_is_bit_identical_to_sync_vector_env():
-    ranges = {**_RANDOMIZE_3D, "young_modulus": [15000.0, 30000.0], "density": [1200, 1800],
-              "manipulator_radius": [0.08, 0.12]}
-    native, sync = _native_and_sync("GradElastic/Shape3D-v0", AutoresetMode.NEXT_STEP,
-                                    max_episode_steps=5, randomize=ranges)
-    seen = _run_both(native, sync, 12, seed=3)
+@pytest.mark.parametrize("env_id,ranges,kwargs,steps,seed", [
+    ("GradElastic/Shape-v0",
+     {**_RANDOMIZE_2D, "young_modulus": [8000.0, 30000.0], "density": [1200, 1800],
+      "manipulator_radius": [0.08, 0.14]}, {"max_episode_steps": 6}, 14, 3),
+    # the 3D copies settle again on the table at a reset with a drawn material
+    ("GradElastic/Push3D-v0", {**_RANDOMIZE_3D, "young_modulus": [2500.0, 8000.0]},
+     {"max_episode_steps": 6, "goal_tolerance": 0.6}, 14, 7),
+    ("GradElastic/Shape3D-v0",
+     {**_RANDOMIZE_3D, "young_modulus": [15000.0, 30000.0], "density": [1200, 1800],
+      "manipulator_radius": [0.08, 0.12]}, {"max_episode_steps": 5}, 12, 3),
+], ids=["shape", "push3d", "shape3d"])
+def test_randomized_env_is_bit_identical_to_sync_vector_env(env_id, ranges, kwargs, steps, seed):
+    native, sync = _native_and_sync(env_id, AutoresetMode.NEXT_STEP, randomize=ranges, **kwargs)
+    seen = _run_both(native, sync, steps, seed=seed)
     assert seen["truncated"] > 0
     native.close()
     sync.close()
