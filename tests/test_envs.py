@@ -279,13 +279,16 @@ def test_shape_targets_keyword_sets_the_family():
     assert env.config["targets"] == TARGETS
     seen = {TARGETS[env.reset(seed=s)[1]["target_index"]] for s in range(40)}
     assert seen == set(TARGETS)
-    hard = gym.make("GradElastic/Shape-v0", targets=["ellipse_1.4", "squeeze_0.7"]).unwrapped
-    seen = {hard.reset(seed=s)[1]["target_index"] for s in range(20)}
+    # the default family holds two-sided targets (ellipses, squeezes) as well
+    assert {k.split("_")[0] for k in TARGETS} == {"ellipse", "squeeze", "flat", "dent"}
+    one = gym.make("GradElastic/Shape-v0", targets=["flat_0.4", "bar"]).unwrapped
+    seen = {one.reset(seed=s)[1]["target_index"] for s in range(20)}
     assert seen == {0, 1}
-    seen = {hard.reset(seed=s) and hard.target_kind for s in range(20)}
-    assert seen == {"ellipse_1.4", "squeeze_0.7"}
-    for s in range(10):  # every default target starts below the success threshold
+    seen = {one.reset(seed=s) and one.target_kind for s in range(20)}
+    assert seen == {"flat_0.4", "bar"}
+    for s in range(40):  # every default target starts below the success threshold
         _, info = env.reset(seed=s)
+        # measured: at most 0.831 (flat_0.5), 0.049 below
         assert info["iou"] < env.config["success_threshold"] - 0.04
 
 

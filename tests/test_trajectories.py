@@ -11,7 +11,10 @@ floors and its surface clear of itself). The env parts once more in issue 15, wh
 scenes' materials became SI (density 1050 and 1500 kg/m^3 with the stiffness scaled
 alike: the same dynamics to rounding, observations within 3e-8 of the former
 recording over its 140 steps, contact forces in N per metre, 1050 and 1500 times the
-former numbers; the 3D world's part unchanged).
+former numbers; the 3D world's part unchanged). Shape-v0's part once more in issue 16,
+when its default target family took the two-sided kinds back (8 kinds instead of 4:
+the drawn targets, so the observations and rewards, differ; the physics is
+untouched: Push-v0's and the 3D world's parts kept every bit).
 
 Re-record (only for an intended change of behaviour, saying so in the commit)::
 

@@ -8,18 +8,25 @@ from PIL import Image, ImageDraw
 from ..sim.checks import ParameterError
 from .base import TabletopEnv
 
-__all__ = ["ShapeEnv", "IouTask", "TARGETS", "HARD_TARGETS", "target_outline", "outline_iou"]
+__all__ = ["ShapeEnv", "IouTask", "TARGETS", "ONE_SIDED_TARGETS", "target_outline",
+           "outline_iou"]
 
 # The default target family (the ``targets`` keyword of scenes/shape.yaml),
-# drawn uniformly at reset (see target_outline for the kinds). Every target has
-# the body's rest area, so plastic creep (which keeps the area) can reach it.
-# With the 40-element default mesh the undeformed disk starts at IoU ~0.78 /
-# 0.82 / 0.81 / 0.78 with them, below success_threshold (0.88), and a scripted
-# "press where the body sticks out most" policy reaches 0.88 in every episode.
-# The two-sided HARD_TARGETS start at 0.81 / 0.80 and need presses from opposite
-# sides in turn.
-TARGETS = ("flat_0.4", "flat_0.5", "dent_0.7", "dent_0.9")
-HARD_TARGETS = ("ellipse_1.4", "squeeze_0.7")
+# drawn uniformly at reset (see target_outline for the kinds): two depths of each
+# kind, two-sided (an ellipse, a squeeze from opposite sides) and one-sided (a
+# flattened side, a dent). Every target has the body's rest area, so plastic creep
+# (which keeps the area) can reach it. With the 40-element default mesh the
+# undeformed disk starts at IoU 0.81 / 0.78 (ellipse_1.4, ellipse_1.5), 0.77 / 0.80
+# (squeeze_0.65, squeeze_0.7), 0.78 / 0.82 (flat_0.4, flat_0.5) and 0.82 / 0.78
+# (dent_0.7, dent_0.9), below success_threshold (0.88); a scripted "press the side
+# where the body sticks out most, and stay on it until it is in" policy
+# (agents.wrappers.ShapePressScript) reaches 0.88 in 100 of 100 episodes, the
+# two-sided kinds in 53-115 steps of the 200.
+TARGETS = ("ellipse_1.4", "ellipse_1.5", "squeeze_0.65", "squeeze_0.7",
+           "flat_0.4", "flat_0.5", "dent_0.7", "dent_0.9")
+# The kinds a single press from one side reaches (the family before the two-sided
+# kinds came back; pass targets=list(ONE_SIDED_TARGETS) for it).
+ONE_SIDED_TARGETS = ("flat_0.4", "flat_0.5", "dent_0.7", "dent_0.9")
 OUTLINE_POINTS = 32
 RASTER = 48
 
@@ -149,11 +156,13 @@ class ShapeEnv(IouTask, TabletopEnv):
     its area), so dents stay. The task is to shape the body into a target outline
     drawn at every reset from a family a single pusher can reach, all of the
     body's area and at a random orientation. The default family (``targets``)
-    asks for one-sided presses of two depths: a disk with one side flattened,
-    cut by a chord at 0.4 or 0.5 of its radius (``flat_0.4``, ``flat_0.5``), and
-    a disk with a dent, a bean (``dent_0.7``, ``dent_0.9``). Harder, two-sided
-    kinds are an ellipse (``ellipse_R``, aspect ratio ``R``) and a disk
-    flattened on two opposite sides (``squeeze_F``). The target is compared
+    holds two depths of four kinds: an ellipse (``ellipse_1.4``, ``ellipse_1.5``,
+    aspect ratio 1.4 or 1.5) and a disk flattened on two opposite sides, cut by
+    chords at 0.65 or 0.7 of its radius (``squeeze_0.65``, ``squeeze_0.7``), which
+    need presses from opposite sides in turn; a disk with one side flattened, cut
+    by a chord at 0.4 or 0.5 of its radius (``flat_0.4``, ``flat_0.5``), and a disk
+    with a dent, a bean (``dent_0.7``, ``dent_0.9``), one-sided presses. The
+    target is compared
     with the body's outline wherever the body is: the target is
     centred on the body's centre of mass.
 
@@ -196,7 +205,7 @@ class ShapeEnv(IouTask, TabletopEnv):
     ## Episode End
 
     - Termination: IoU >= ``success_threshold`` (0.88 by default; the undeformed
-      disk starts at 0.78-0.82 against every target) (``info["is_success"]``).
+      disk starts at 0.77-0.82 against every target) (``info["is_success"]``).
     - Truncation: ``max_episode_steps`` (200) or a simulator divergence
       (``info["diverged"] = True``).
 
@@ -223,8 +232,9 @@ class ShapeEnv(IouTask, TabletopEnv):
 
     ## Version History
 
-    - v0: initial version (default targets: one-sided presses; the first draft's
-      family also held ``ellipse_1.4`` and ``squeeze_0.7``). Since: ``poisson``, a
+    - v0: initial version (the first draft's family: ``ellipse_1.4``,
+      ``squeeze_0.7`` and one-sided presses; then one-sided presses only; now
+      two depths of each of the four kinds). Since: ``poisson``, a
       goal blend that added energy, was replaced by ``volume_stiffness``, a volume
       energy; ``info["target"]`` (a name) became ``info["target_index"]``;
       ``max_substeps``, the native ``gymnasium.make_vec`` batch

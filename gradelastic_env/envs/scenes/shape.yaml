@@ -26,9 +26,9 @@ plastic_yield: 0.01      # strain at which the rest shape starts to creep (low: 
 plastic_creep: 20.0      # creep rate [1/s] past the yield
 plastic_cap: 0.8         # largest relative change of an element's rest shape
 success_threshold: 0.88  # IoU with the target that ends the episode (every target starts <= 0.82)
-# The target family, one drawn uniformly at every reset (see envs/shape.py):
-# one-sided presses of two depths. The two-sided ellipse_1.4 and squeeze_0.7
-# (pressed from opposite sides in turn) are harder; pass targets=[...] for them.
-targets: [flat_0.4, flat_0.5, dent_0.7, dent_0.9]
+# The target family, one drawn uniformly at every reset (see envs/shape.py): two
+# depths of each kind, two-sided (an ellipse, a squeeze: pressed from opposite
+# sides in turn) and one-sided (a flattened side, a dent).
+targets: [ellipse_1.4, ellipse_1.5, squeeze_0.65, squeeze_0.7, flat_0.4, flat_0.5, dent_0.7, dent_0.9]
 render_width: 256
 render_height: 256
