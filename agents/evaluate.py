@@ -10,7 +10,10 @@ seeing observations through the run's VecNormalize statistics (an SB3 run's
 ``model/`` checkpoint, :class:`agents.rllib_policy.RLlibPolicy`; deterministic:
 the mode of its action distribution); ``scripted`` is
 Shape3D-v0's reference policy (the press that made each episode's target,
-:class:`gradelastic_env.envs.shape3d.ScriptedPress`). Episodes run on one
+:class:`gradelastic_env.envs.shape3d.ScriptedPress`) or, on a Shape-v0 run with
+the ``shape_press`` wrapper, its reference rule
+(:class:`agents.wrappers.ShapePressScript`: press where the body sticks out
+most). Episodes run on one
 single env with the single-env form of the run's wrappers, whatever its
 ``vec_env`` (with ``native`` training saw their vector form: the same transform,
 see :mod:`agents.wrappers`). Prints a table
@@ -65,13 +68,21 @@ class _Policy:
         if kind == "random":
             env.action_space.seed(seed)
         if kind == "scripted":
+            from gradelastic_env.envs.shape import ShapeEnv
             from gradelastic_env.envs.shape3d import ScriptedPress, Shape3DEnv
 
-            if not isinstance(env.unwrapped, Shape3DEnv) or cfg.get("wrappers"):
+            from .wrappers import ShapePressScript
+
+            wrappers = cfg.get("wrappers") or []
+            if isinstance(env.unwrapped, Shape3DEnv) and not wrappers:
+                self.scripted = ScriptedPress(env)
+            elif isinstance(env.unwrapped, ShapeEnv) and wrappers == ["shape_press"]:
+                self.scripted = ShapePressScript()
+            else:
                 raise ValueError("--policy scripted is GradElastic/Shape3D-v0's reference "
-                                 "press, for a run without wrappers; this run is "
-                                 f"{cfg['env']} with wrappers {cfg.get('wrappers') or []}")
-            self.scripted = ScriptedPress(env)
+                                 "press (a run without wrappers) or GradElastic/Shape-v0's "
+                                 "press rule (a run with wrappers [shape_press]); this run is "
+                                 f"{cfg['env']} with wrappers {wrappers}")
         if kind != "trained":
             return
         if cfg.get("backend", "sb3") == "rllib":
@@ -101,7 +112,7 @@ class _Policy:
 
     def __call__(self, obs):
         if self.kind == "scripted":
-            return self.scripted(obs).astype(np.float32)
+            return np.asarray(self.scripted(obs), dtype=np.float32)
         if self.kind == "zero":
             return np.zeros(self.env.action_space.shape, dtype=np.float32)
         if self.kind == "random":

@@ -15,6 +15,15 @@ action is read, never the environment's dynamics, reward or success test.
   at reset. Besides the rotated body outline it gives the per-direction
   "excess" (body radius minus target radius at 16 angles), i.e. where the body
   still sticks out of the target and must be pressed in.
+- ``shape_press`` (Shape): ``shape_frame``'s observation, plus the excess seen
+  from the circle's side, with a press action: the policy says where round the
+  body to press (an angle from the circle's side: 0 "here", 1 "the far side")
+  and how deep (relative to the target's outline there), and the wrapper steers
+  the circle: round the body at a safe distance to that side, then in to the
+  press point. A two-sided target (an ellipse, a squeeze) is
+  then "press this side, then that one", not a half-turn of velocity commands
+  the policy has to discover; ``ShapePressScript`` is the reference rule in
+  this action space.
 
 Each comes in two forms sharing one batch-first transform
 (:class:`GoalFrameTransform`, :class:`ShapeFrameTransform`: observations of
@@ -35,9 +44,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-__all__ = ["GoalFrame", "GoalFrame3D", "ShapeFrame", "GoalFrameVector", "GoalFrame3DVector",
-           "ShapeFrameVector", "GoalFrameTransform", "GoalFrame3DTransform",
-           "ShapeFrameTransform", "WRAPPERS", "VECTOR_WRAPPERS", "apply_wrappers",
+__all__ = ["GoalFrame", "GoalFrame3D", "ShapeFrame", "ShapePress", "GoalFrameVector",
+           "GoalFrame3DVector", "ShapeFrameVector", "ShapePressVector", "GoalFrameTransform",
+           "GoalFrame3DTransform", "ShapeFrameTransform", "ShapePressTransform",
+           "ShapePressScript", "WRAPPERS", "VECTOR_WRAPPERS", "apply_wrappers",
            "apply_vector_wrappers"]
 
 
@@ -70,6 +80,12 @@ class _FrameTransform:
 
     def __init__(self, raw_space: spaces.Box, num_envs: int):
         self.num_envs = num_envs
+
+    @classmethod
+    def for_env(cls, raw_space: spaces.Box, num_envs: int, scene) -> _FrameTransform:
+        """The transform for an env whose scene (a ``TabletopEnv``) is ``scene``; most
+        transforms read only the observation."""
+        return cls(raw_space, num_envs)
 
     def _rows(self, rows):
         return np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.intp)
@@ -155,6 +171,7 @@ class GoalFrame3DTransform(GoalFrameTransform):
 
 
 SHAPE_ANGLES = 16
+PRESS_ANGLES = 64  # the target's radius table the press steering reads
 
 
 def _polar_radius(points: np.ndarray, n: int = SHAPE_ANGLES) -> np.ndarray:
@@ -233,6 +250,93 @@ class ShapeFrameTransform(_FrameTransform):
         return (a[:, :1] * e_in + a[:, 1:] * e_around).astype(np.float32)
 
 
+class ShapePressTransform(ShapeFrameTransform):
+    """The ``shape_press`` transform (see :class:`ShapePress`), batch-first: the
+    observation of :class:`ShapeFrameTransform` plus the excess seen from the circle,
+    a press action relative to the circle's side of the body.
+
+    ``scene`` gives the numbers the steering needs, in arena units: the circle's
+    radius (``manipulator_radius``; under ``randomize`` its nominal value, the
+    press depth absorbs the rest) and its largest move in one control step
+    (``manipulator_speed x control_dt``)."""
+
+    max_depth = 0.05       # press depth at |a_depth| = 1 [arena units]
+    turn_window = 0.3      # [rad]: farther round the body than this, the circle goes round
+    clearance = 0.02       # [arena units]: gap kept to the body while going round
+    radial_gain = 4.0      # per arena unit: holds the path's radius while going round
+
+    def __init__(self, raw_space: spaces.Box, num_envs: int, half: float = 1.0,
+                 radius: float = 0.12, step: float = 0.025):
+        super().__init__(raw_space, num_envs)
+        self._half, self._radius, self._step = float(half), float(radius), float(step)
+        size = self.observation_space.shape[0] + SHAPE_ANGLES
+        self.observation_space = spaces.Box(-2.0, 2.0, shape=(size,), dtype=np.float32)
+        self._target_frame_points = np.zeros((num_envs, 32, 2))
+        self._target_fine = np.zeros((num_envs, PRESS_ANGLES))
+
+    @classmethod
+    def for_env(cls, raw_space, num_envs, scene):
+        cfg = scene.config
+        return cls(raw_space, num_envs, half=cfg["arena_half_size"],
+                   radius=cfg["manipulator_radius"],
+                   step=cfg["manipulator_speed"] * cfg["control_dt"])
+
+    def start(self, obs, rows=None):
+        super().start(obs, rows)
+        rows = self._rows(rows)
+        _, _, _, c, _, target = self._split(obs)
+        cos, sin = self._cos[rows], self._sin[rows]
+        self._target_frame_points[rows] = _rotate(cos, sin, target - c[:, None])
+        self._target_fine[rows] = _polar_radius(self._target_frame_points[rows], PRESS_ANGLES)
+
+    def observe(self, obs, rows=None):
+        rows = self._rows(rows)
+        head = super().observe(obs, rows)
+        surface, m, _, c, _, _ = self._split(obs)
+        cos, sin = self._cos[rows], self._sin[rows]
+        body = _rotate(cos, sin, surface - c[:, None])
+        side = _rotate(cos, sin, m - c)  # the circle's side of the body, target frame
+        dist = np.maximum(np.hypot(side[:, 0], side[:, 1]), 1e-9)
+        sc, ss = side[:, 0] / dist, side[:, 1] / dist
+        # the excess at 16 angles counted from the circle's side (index 0: in front of
+        # the circle), the angles a_angle = 2 k / 16 (k < 8) or 2 k / 16 - 2 reach
+        excess = (_polar_radius(_rotate(sc, ss, body))
+                  - _polar_radius(_rotate(sc, ss, self._target_frame_points[rows])))
+        seen = np.clip(self.radius_scale * excess, -2.0, 2.0).astype(np.float32)
+        return np.concatenate([head, seen], axis=1)
+
+    def act(self, actions):
+        a = np.clip(self._actions(actions), -1.0, 1.0)
+        surface, m, _, c, _, _ = self._split(self._last)
+        h = self._half
+        surface, m, c = surface * h, m * h, c * h  # arena units from here on
+        d = m - c
+        dist = np.hypot(d[:, 0], d[:, 1])
+        radial = d / np.maximum(dist, 1e-9)[:, None]
+        # the press direction: pi a_angle round the body from the circle's side (world
+        # frame), so 0 presses where the circle is and +-1 the far side
+        turn = np.pi * a[:, 0]
+        ct, st = np.cos(turn), np.sin(turn)
+        u = np.stack([ct * radial[:, 0] - st * radial[:, 1], st * radial[:, 0] + ct * radial[:, 1]], 1)
+        # the target's radius in that direction (its table is in the target frame)
+        phi = np.arctan2(*_rotate(self._cos, self._sin, u)[:, ::-1].T) % (2 * np.pi)
+        grid = 2 * np.pi * np.arange(PRESS_ANGLES + 1) / PRESS_ANGLES
+        table = np.concatenate([self._target_fine, self._target_fine[:, :1]], axis=1)
+        target_r = np.array([np.interp(p, grid, row) * h for p, row in zip(phi, table)])
+        # going round: along the tangent toward the press side, at the body's largest
+        # radius plus the circle and a clearance
+        reach = np.max(np.hypot(*(surface - c[:, None]).transpose(2, 0, 1)), axis=1)
+        safe = reach + self._radius + self.clearance
+        tangent = np.stack([-radial[:, 1], radial[:, 0]], axis=1) * np.sign(turn)[:, None]
+        round_v = tangent + (self.radial_gain * (safe - dist))[:, None] * radial
+        # pressing: to the press point, the circle's rim depth inside the target's outline
+        goal = c + u * (target_r + self._radius - self.max_depth * a[:, 1])[:, None]
+        press_v = (goal - m) / self._step
+        v = np.where((np.abs(turn) > self.turn_window)[:, None], round_v, press_v)
+        norm = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1.0)[:, None]
+        return (v / norm).astype(np.float32)
+
+
 # ---------------------------------------------------------------------------------
 # the two forms: a single env (a batch of one) and a vector env
 # ---------------------------------------------------------------------------------
@@ -243,7 +347,7 @@ class _SingleFrame(gym.Wrapper):
 
     def __init__(self, env):
         super().__init__(env)
-        self._frame = self.transform(env.observation_space, 1)
+        self._frame = self.transform.for_env(env.observation_space, 1, env.unwrapped)
         self.observation_space = self._frame.observation_space
 
     def reset(self, **kwargs):
@@ -260,12 +364,25 @@ class _SingleFrame(gym.Wrapper):
         return self._frame.observe(np.asarray(obs)[None])[0], reward, terminated, truncated, info
 
 
+def _vector_scene(venv):
+    """One copy's scene (a ``TabletopEnv``) of a vector env: the native batch's or a
+    sync vector env's first copy."""
+    base = venv.unwrapped
+    envs = getattr(base, "envs", None)
+    if not envs:
+        raise ValueError(f"the vector form of this wrapper reads the scene of the vector env's "
+                         f"copies (``envs``), which {type(base).__name__} does not expose; "
+                         "allowed: the native batch (gymnasium.make_vec) or a SyncVectorEnv")
+    return envs[0].unwrapped
+
+
 class _VectorFrame(VectorWrapper):
     transform: type[_FrameTransform]
 
     def __init__(self, env):
         super().__init__(env)
-        self._frame = self.transform(env.single_observation_space, env.num_envs)
+        self._frame = self.transform.for_env(env.single_observation_space, env.num_envs,
+                                             _vector_scene(env))
         self.single_observation_space = self._frame.observation_space
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
@@ -373,6 +490,63 @@ class ShapeFrame(_SingleFrame):
     transform = ShapeFrameTransform
 
 
+class ShapePress(_SingleFrame):
+    """Shape-v0 with :class:`ShapeFrame`'s observation, the excess seen from the
+    circle, and a press action.
+
+    Observation: :class:`ShapeFrame`'s (indices ``0 .. 12+2K+2S-1``), then ``K = 16``
+    more: the excess (body radius - target radius, x 4) at the angles ``2 pi k / K``
+    counted counter-clockwise from the circle's side of the body (index 0: the body
+    right in front of the circle), so "press where I am" and "the far side sticks
+    out" read the same wherever the circle is.
+
+    Action ``(a_angle, a_depth)`` in ``[-1, 1]^2`` (clipped): press the body from the
+    direction ``pi a_angle`` round it from the circle's side (0: where the circle
+    is; +-1: the far side; the angle ``2 pi k / K`` of the observation's last block
+    is ``a_angle = 2 k / K``, less 2 past 1), the circle's rim ``0.05 a_depth`` (arena
+    units) inside the target's outline there. Each step the wrapper turns that into
+    the circle's velocity command: while the press direction is more than 0.3 rad
+    round the body from the circle it goes round (that way, along the tangent, at
+    the body's largest radius plus the circle's radius plus 0.02), else it heads for
+    the press point, at most one control step's move (``manipulator_speed x
+    control_dt``) at a time. One policy step is one env step; the env, its reward
+    and success are unchanged. The steering reads the circle's radius from the
+    config (``manipulator_radius``; under ``randomize`` the nominal value).
+    """
+
+    transform = ShapePressTransform
+
+
+class ShapePressScript:
+    """The reference rule in :class:`ShapePress`'s action space, for one env: press
+    the side where the body sticks out most (the excess summed over three
+    neighbouring angles), ``depth`` (arena units) inside the target, and stay on
+    it until the excess there is below ``tolerance`` (held at least ``hold``
+    steps once the circle is there), then pick again. It reads the wrapper's
+    observation only; ``reset()`` at every episode start."""
+
+    def __init__(self, depth: float = 0.02, tolerance: float = 0.004, hold: int = 4):
+        self.depth, self.tolerance, self.hold = depth, tolerance, hold
+        self.reset()
+
+    def reset(self) -> None:
+        self._side, self._held = None, 0
+
+    def __call__(self, obs) -> np.ndarray:
+        k = SHAPE_ANGLES
+        excess = np.asarray(obs[12:12 + k], dtype=np.float64) / ShapeFrameTransform.radius_scale
+        wide = np.roll(excess, 1) + excess + np.roll(excess, -1)
+        if self._side is None or (wide[self._side] < 3 * self.tolerance and self._held >= self.hold):
+            self._side, self._held = int(np.argmax(wide)), 0
+        phi = 2 * np.pi * self._side / k
+        circle = np.arctan2(obs[1], obs[0])
+        turn = (phi - circle + np.pi) % (2 * np.pi) - np.pi
+        if abs(turn) < ShapePressTransform.turn_window:
+            self._held += 1
+        a_angle = turn / np.pi
+        return np.array([a_angle, self.depth / ShapePressTransform.max_depth], dtype=np.float32)
+
+
 class GoalFrameVector(_VectorFrame):
     """:class:`GoalFrame` over every copy of a vector env (the same transform)."""
 
@@ -391,9 +565,16 @@ class ShapeFrameVector(_VectorFrame):
     transform = ShapeFrameTransform
 
 
-WRAPPERS = {"goal_frame": GoalFrame, "goal_frame_3d": GoalFrame3D, "shape_frame": ShapeFrame}
+class ShapePressVector(_VectorFrame):
+    """:class:`ShapePress` over every copy of a vector env (the same transform)."""
+
+    transform = ShapePressTransform
+
+
+WRAPPERS = {"goal_frame": GoalFrame, "goal_frame_3d": GoalFrame3D, "shape_frame": ShapeFrame,
+            "shape_press": ShapePress}
 VECTOR_WRAPPERS = {"goal_frame": GoalFrameVector, "goal_frame_3d": GoalFrame3DVector,
-                   "shape_frame": ShapeFrameVector}
+                   "shape_frame": ShapeFrameVector, "shape_press": ShapePressVector}
 
 
 def apply_wrappers(env, names):

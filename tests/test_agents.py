@@ -87,6 +87,28 @@ def test_scripted_policy_is_shape3ds_and_reaches_its_targets(smoke_run, tmp_path
     assert result["success_rate"] == 1.0 and "success_by_target" in result
 
 
+def test_scripted_policy_is_shape_press_rule_on_a_shape_run(tmp_path, capsys):
+    """On a Shape-v0 run with the shape_press wrapper, --policy scripted is its press
+    rule; it reaches the two-sided kinds of the default family, pressed from opposite
+    sides in turn, within the 200 steps (measured: 8 of 8 here; on the whole family
+    100 of 100 over seeds 1000000-1000099); without the wrapper it refuses."""
+    from gradelastic_env.envs.shape import TARGETS
+
+    two_sided = [k for k in TARGETS if k.startswith(("ellipse", "squeeze"))]
+    assert len(two_sided) == 4
+    run = tmp_path / "shape"
+    run.mkdir()
+    config = "env: GradElastic/Shape-v0\nenv_kwargs: {targets: [%s]}\nwrappers: [%s]\n"
+    (run / "config.yaml").write_text(config % (", ".join(two_sided), "shape_frame"))
+    with pytest.raises(ValueError, match=r"shape_press"):
+        evaluate_mod.evaluate_run(run, episodes=1, policy="scripted", log=lambda *a: None)
+    (run / "config.yaml").write_text(config % (", ".join(two_sided), "shape_press"))
+    assert evaluate_mod.main([str(run), "--episodes", "8", "--policy", "scripted"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(result["success_by_target"]) == set(two_sided)
+    assert result["success_rate"] == 1.0
+
+
 def test_seeds_reproduce_training_at_one_env(tmp_path):
     import torch
     from stable_baselines3 import PPO
@@ -198,6 +220,58 @@ def test_shape_frame_reads_the_action_relative_to_the_body():
     m2 = base.world.manipulator_position - base.body_centre()
     assert m0[0] * m2[1] - m0[1] * m2[0] > 0
 
+
+def test_shape_press_steers_round_the_body_then_presses_the_chosen_side():
+    import gymnasium as gym
+
+    import gradelastic_env  # noqa: F401
+    from agents.wrappers import SHAPE_ANGLES, ShapePress, _polar_radius
+
+    env = ShapePress(gym.make("GradElastic/Shape-v0"))
+    base = env.unwrapped
+    frame = env._frame
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape
+    assert env.observation_space.shape[0] == 12 + 3 * SHAPE_ANGLES + 2 * len(base._surface)
+
+    def side():  # the circle's direction from the body's centre, in the target's frame
+        return float(np.arctan2(obs[1], obs[0]))
+
+    def wrap(x):
+        return (x + np.pi) % (2 * np.pi) - np.pi
+
+    # press the side opposite to where the circle starts: a_angle is the turn from the
+    # circle's side (1: the far side); it first goes round without touching the body
+    # (the gap stays above half the clearance) ...
+    far = wrap(side() + np.pi)
+    gaps, iou0 = [], base.iou()
+    for _ in range(120):
+        obs, *_ = env.step(np.array([wrap(far - side()) / np.pi, 0.4], dtype=np.float32))
+        gaps.append(base.manipulator_gap())
+        if abs(wrap(far - side())) < 0.3:
+            break
+    assert abs(wrap(far - side())) < 0.3
+    assert min(gaps) > 0.5 * frame.clearance
+    # ... then a_angle = 0 presses where it is: contact, and the body's outline changes
+    for _ in range(30):
+        obs, _, terminated, *_ = env.step(np.array([0.0, 0.4], dtype=np.float32))
+        if terminated:
+            break
+    assert base.manipulator_gap() < 0.01
+    assert base.iou() != iou0
+    assert abs(wrap(far - side())) < 0.3
+    # the last block is the excess seen from the circle: angle k counted from the
+    # circle's direction in the world (the world-frame outlines turned by that angle)
+    d = base.world.manipulator_position - base.body_centre()
+    turn = np.arctan2(d[1], d[0])
+    c, s = np.cos(turn), np.sin(turn)
+    rot = np.array([[c, -s], [s, c]])  # row @ rot: world -> the circle's frame
+    body = (base.world.positions[base._surface] - base.body_centre()) @ rot
+    target = base._target_points @ rot
+    expected = 4.0 * (_polar_radius(body[None]) - _polar_radius(target[None]))[0]
+    np.testing.assert_allclose(obs[-SHAPE_ANGLES:], np.clip(expected, -2, 2), atol=1e-5)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step(np.zeros(3, np.float32))
 
 
 def test_native_vec_env_trains_the_same_model_as_dummy_vec_env(tmp_path, capsys):

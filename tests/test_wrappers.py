@@ -19,6 +19,7 @@ CASES = {
     "goal_frame": ("GradElastic/Push-v0", {"goal_tolerance": 0.6, "max_episode_steps": 12}),
     "goal_frame_3d": ("GradElastic/Push3D-v0", {"goal_tolerance": 0.6, "max_episode_steps": 12}),
     "shape_frame": ("GradElastic/Shape-v0", {"success_threshold": 0.8, "max_episode_steps": 10}),
+    "shape_press": ("GradElastic/Shape-v0", {"success_threshold": 0.8, "max_episode_steps": 10}),
 }
 
 
