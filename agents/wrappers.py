@@ -299,7 +299,7 @@ class ShapePressTransform(ShapeFrameTransform):
         dist = np.maximum(np.hypot(side[:, 0], side[:, 1]), 1e-9)
         sc, ss = side[:, 0] / dist, side[:, 1] / dist
         # the excess at 16 angles counted from the circle's side (index 0: in front of
-        # the circle), the angles a_angle = 2 k / 16 (k < 8) or 2 k / 16 - 2 reach
+        # the circle); angle k is the press a_angle = 2 k / 16 (less 2 past 1)
         excess = (_polar_radius(_rotate(sc, ss, body))
                   - _polar_radius(_rotate(sc, ss, self._target_frame_points[rows])))
         seen = np.clip(self.radius_scale * excess, -2.0, 2.0).astype(np.float32)
