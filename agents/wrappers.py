@@ -15,15 +15,14 @@ action is read, never the environment's dynamics, reward or success test.
   at reset. Besides the rotated body outline it gives the per-direction
   "excess" (body radius minus target radius at 16 angles), i.e. where the body
   still sticks out of the target and must be pressed in.
-- ``shape_press`` (Shape): ``shape_frame``'s observation, plus the excess seen
-  from the circle's side, with a press action: the policy says where round the
-  body to press (an angle from the circle's side: 0 "here", 1 "the far side")
-  and how deep (relative to the target's outline there), and the wrapper steers
-  the circle: round the body at a safe distance to that side, then in to the
-  press point. A two-sided target (an ellipse, a squeeze) is
-  then "press this side, then that one", not a half-turn of velocity commands
-  the policy has to discover; ``ShapePressScript`` is the reference rule in
-  this action space.
+- ``shape_press`` (Shape): ``shape_frame``'s observation with a press action:
+  which of 8 sides of the target's frame to press and how deep (relative to the
+  target's outline there, 3 depths), a ``MultiDiscrete`` action. The wrapper
+  steers the circle round the body at a safe distance to that side and in, and
+  holds a side until the circle has pressed there, so a two-sided target (an
+  ellipse, a squeeze) is "press this side, then that one", not a half-turn of
+  velocity commands the policy has to discover; ``ShapePressScript`` is the
+  reference rule in this action space.
 
 Each comes in two forms sharing one batch-first transform
 (:class:`GoalFrameTransform`, :class:`ShapeFrameTransform`: observations of
@@ -77,6 +76,7 @@ class _FrameTransform:
     """
 
     observation_space: spaces.Box
+    action_space: spaces.Space | None = None  # None: the env's own
 
     def __init__(self, raw_space: spaces.Box, num_envs: int):
         self.num_envs = num_envs
@@ -218,8 +218,11 @@ class ShapeFrameTransform(_FrameTransform):
         rel = target - c[:, None]
         _, evecs = np.linalg.eigh(np.matmul(rel.transpose(0, 2, 1), rel))
         u = evecs[:, :, 0]  # narrow direction
+        # the sign: the target's shorter reach along the axis at -x, so a flattened side
+        # or a dent (where the body must be pressed in) is always at -x (a third
+        # moment's sign puts a deep dent at +x and a shallow one at -x)
         proj = np.einsum("bki,bi->bk", rel, u)
-        u = np.where((np.sum(proj ** 3, axis=1) < 0)[:, None], -u, u)
+        u = np.where((proj.max(axis=1) < -proj.min(axis=1))[:, None], -u, u)
         cos, sin = u[:, 0], u[:, 1]
         self._cos[rows], self._sin[rows] = cos, sin
         self._target_r[rows] = _polar_radius(_rotate(cos, sin, rel))
@@ -252,15 +255,17 @@ class ShapeFrameTransform(_FrameTransform):
 
 class ShapePressTransform(ShapeFrameTransform):
     """The ``shape_press`` transform (see :class:`ShapePress`), batch-first: the
-    observation of :class:`ShapeFrameTransform` plus the excess seen from the circle,
-    a press action relative to the circle's side of the body.
+    observation of :class:`ShapeFrameTransform` plus the press in progress, a discrete
+    press action in the target's frame, held until the circle has got there.
 
     ``scene`` gives the numbers the steering needs, in arena units: the circle's
     radius (``manipulator_radius``; under ``randomize`` its nominal value, the
     press depth absorbs the rest) and its largest move in one control step
     (``manipulator_speed x control_dt``)."""
 
-    max_depth = 0.05       # press depth at |a_depth| = 1 [arena units]
+    sides = 8                        # press directions, 2 pi k / sides from the target's x axis
+    depths = (0.0, 0.02, 0.04)       # the circle's rim inside the target's outline [arena units]
+    hold = 3                         # steps a press lasts once the circle is there
     turn_window = 0.3      # [rad]: farther round the body than this, the circle goes round
     clearance = 0.02       # [arena units]: gap kept to the body while going round
     radial_gain = 4.0      # per arena unit: holds the path's radius while going round
@@ -269,10 +274,16 @@ class ShapePressTransform(ShapeFrameTransform):
                  radius: float = 0.12, step: float = 0.025):
         super().__init__(raw_space, num_envs)
         self._half, self._radius, self._step = float(half), float(radius), float(step)
-        size = self.observation_space.shape[0] + SHAPE_ANGLES
+        size = self.observation_space.shape[0] + 4
         self.observation_space = spaces.Box(-2.0, 2.0, shape=(size,), dtype=np.float32)
-        self._target_frame_points = np.zeros((num_envs, 32, 2))
+        self.action_space = spaces.MultiDiscrete([self.sides, len(self.depths)])
         self._target_fine = np.zeros((num_envs, PRESS_ANGLES))
+        # the press in progress per copy: its side (-1: none yet), the way round it
+        # goes (+1 counter-clockwise, -1 clockwise, 0 not chosen) and the steps it has
+        # pressed since the circle got there
+        self._side = np.full(num_envs, -1, dtype=np.intp)
+        self._way = np.zeros(num_envs)
+        self._pressed = np.zeros(num_envs, dtype=np.intp)
 
     @classmethod
     def for_env(cls, raw_space, num_envs, scene):
@@ -286,53 +297,76 @@ class ShapePressTransform(ShapeFrameTransform):
         rows = self._rows(rows)
         _, _, _, c, _, target = self._split(obs)
         cos, sin = self._cos[rows], self._sin[rows]
-        self._target_frame_points[rows] = _rotate(cos, sin, target - c[:, None])
-        self._target_fine[rows] = _polar_radius(self._target_frame_points[rows], PRESS_ANGLES)
+        self._target_fine[rows] = _polar_radius(_rotate(cos, sin, target - c[:, None]), PRESS_ANGLES)
+        self._side[rows], self._way[rows], self._pressed[rows] = -1, 0.0, 0
+
+    def _turn(self, m, c, side, cos, sin):
+        """The signed angle (rad) from the circle's direction round the body (``m - c``,
+        world frame) to the press direction of ``side`` (the frames ``cos, sin``), and
+        that direction (world)."""
+        phi = 2 * np.pi * side / self.sides
+        u = _unrotate(cos, sin, np.stack([np.cos(phi), np.sin(phi)], axis=1))
+        d = m - c
+        turn = np.arctan2(d[:, 0] * u[:, 1] - d[:, 1] * u[:, 0], d[:, 0] * u[:, 0] + d[:, 1] * u[:, 1])
+        return turn, u
 
     def observe(self, obs, rows=None):
         rows = self._rows(rows)
         head = super().observe(obs, rows)
-        surface, m, _, c, _, _ = self._split(obs)
-        cos, sin = self._cos[rows], self._sin[rows]
-        body = _rotate(cos, sin, surface - c[:, None])
-        side = _rotate(cos, sin, m - c)  # the circle's side of the body, target frame
-        dist = np.maximum(np.hypot(side[:, 0], side[:, 1]), 1e-9)
-        sc, ss = side[:, 0] / dist, side[:, 1] / dist
-        # the excess at 16 angles counted from the circle's side (index 0: in front of
-        # the circle); angle k is the press a_angle = 2 k / 16 (less 2 past 1)
-        excess = (_polar_radius(_rotate(sc, ss, body))
-                  - _polar_radius(_rotate(sc, ss, self._target_frame_points[rows])))
-        seen = np.clip(self.radius_scale * excess, -2.0, 2.0).astype(np.float32)
-        return np.concatenate([head, seen], axis=1)
+        side = self._side[rows]
+        phi = 2 * np.pi * np.maximum(side, 0) / self.sides
+        busy = (side >= 0) & (self._pressed[rows] < self.hold)
+        _, m, _, c, _, _ = self._split(obs)
+        turn, _ = self._turn(m, c, np.maximum(side, 0), self._cos[rows], self._sin[rows])
+        held = np.stack([np.where(side >= 0, np.cos(phi), 0.0), np.where(side >= 0, np.sin(phi), 0.0),
+                         np.where(side >= 0, turn / np.pi, 0.0), busy.astype(np.float64)], axis=1)
+        return np.concatenate([head, held.astype(np.float32)], axis=1)
+
+    def _press_actions(self, actions) -> np.ndarray:
+        a = self._actions(actions)
+        ok = np.isfinite(a) & (a == np.round(a))
+        side_ok = ok[:, 0] & (a[:, 0] >= 0) & (a[:, 0] < self.sides)
+        depth_ok = ok[:, 1] & (a[:, 1] >= 0) & (a[:, 1] < len(self.depths))
+        if not (side_ok.all() and depth_ok.all()):
+            raise ValueError(f"actions must be (side, depth) integers with side in 0..{self.sides - 1} "
+                             f"and depth in 0..{len(self.depths) - 1}, got {np.asarray(actions).tolist()}")
+        return a.astype(np.intp)
 
     def act(self, actions):
-        a = np.clip(self._actions(actions), -1.0, 1.0)
+        a = self._press_actions(actions)
         surface, m, _, c, _, _ = self._split(self._last)
         h = self._half
         surface, m, c = surface * h, m * h, c * h  # arena units from here on
+        # a new side is taken once the press in progress has lasted `hold` steps there
+        free = (self._side < 0) | (self._pressed >= self.hold)
+        new = free & (a[:, 0] != self._side)
+        self._side = np.where(free, a[:, 0], self._side)
+        self._way[new], self._pressed[new] = 0.0, 0
+        depth = np.asarray(self.depths)[a[:, 1]]  # the depth follows every step's action
+        turn, u = self._turn(m, c, self._side, self._cos, self._sin)
+        # the way round is chosen once per press (the shorter one) and kept, so a press
+        # on the far side (a turn near +-pi) does not go one way, then the other
+        self._way = np.where(self._way == 0, np.where(turn >= 0, 1.0, -1.0), self._way)
         d = m - c
         dist = np.hypot(d[:, 0], d[:, 1])
         radial = d / np.maximum(dist, 1e-9)[:, None]
-        # the press direction: pi a_angle round the body from the circle's side (world
-        # frame), so 0 presses where the circle is and +-1 the far side
-        turn = np.pi * a[:, 0]
-        ct, st = np.cos(turn), np.sin(turn)
-        u = np.stack([ct * radial[:, 0] - st * radial[:, 1], st * radial[:, 0] + ct * radial[:, 1]], 1)
-        # the target's radius in that direction (its table is in the target frame)
-        phi = np.arctan2(*_rotate(self._cos, self._sin, u)[:, ::-1].T) % (2 * np.pi)
+        # the target's radius in the press direction (its table is in the target frame)
+        phi = 2 * np.pi * self._side / self.sides
         grid = 2 * np.pi * np.arange(PRESS_ANGLES + 1) / PRESS_ANGLES
         table = np.concatenate([self._target_fine, self._target_fine[:, :1]], axis=1)
         target_r = np.array([np.interp(p, grid, row) * h for p, row in zip(phi, table)])
-        # going round: along the tangent toward the press side, at the body's largest
-        # radius plus the circle and a clearance
+        # going round: along the tangent the chosen way, at the body's largest radius
+        # plus the circle and a clearance
         reach = np.max(np.hypot(*(surface - c[:, None]).transpose(2, 0, 1)), axis=1)
         safe = reach + self._radius + self.clearance
-        tangent = np.stack([-radial[:, 1], radial[:, 0]], axis=1) * np.sign(turn)[:, None]
+        tangent = np.stack([-radial[:, 1], radial[:, 0]], axis=1) * self._way[:, None]
         round_v = tangent + (self.radial_gain * (safe - dist))[:, None] * radial
-        # pressing: to the press point, the circle's rim depth inside the target's outline
-        goal = c + u * (target_r + self._radius - self.max_depth * a[:, 1])[:, None]
+        # pressing: to the press point, the circle's rim `depth` inside the target's outline
+        goal = c + u * (target_r + self._radius - depth)[:, None]
         press_v = (goal - m) / self._step
-        v = np.where((np.abs(turn) > self.turn_window)[:, None], round_v, press_v)
+        there = np.abs(turn) <= self.turn_window
+        self._pressed += there
+        v = np.where(there[:, None], press_v, round_v)
         norm = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1.0)[:, None]
         return (v / norm).astype(np.float32)
 
@@ -349,6 +383,8 @@ class _SingleFrame(gym.Wrapper):
         super().__init__(env)
         self._frame = self.transform.for_env(env.observation_space, 1, env.unwrapped)
         self.observation_space = self._frame.observation_space
+        if self._frame.action_space is not None:
+            self.action_space = self._frame.action_space
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -385,6 +421,9 @@ class _VectorFrame(VectorWrapper):
                                              _vector_scene(env))
         self.single_observation_space = self._frame.observation_space
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
+        if self._frame.action_space is not None:
+            self.single_action_space = self._frame.action_space
+            self.action_space = batch_space(self.single_action_space, env.num_envs)
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._mode = AutoresetMode(mode)
         self._autoreset = np.zeros(env.num_envs, dtype=bool)
@@ -461,8 +500,8 @@ class ShapeFrame(_SingleFrame):
 
     At reset the target outline (relative to the body's centre) fixes a rotation
     ``R`` taking its narrow principal axis (smallest second moment) to +x, the
-    sign chosen by the outline's third moment (so a flat side or a dent is
-    always on the same side). The target moves with the body's centre but does
+    sign putting the outline's shorter reach along that axis at -x (so a flat side
+    or a dent, shallow or deep, is always at -x). The target moves with the body's centre but does
     not turn, so ``R`` holds for the episode. Observation (float32, in
     ``[-2, 2]``; positions in arena units, velocities in units of
     ``manipulator_speed``), ``S`` surface vertices, ``K = 16`` angles:
@@ -491,27 +530,33 @@ class ShapeFrame(_SingleFrame):
 
 
 class ShapePress(_SingleFrame):
-    """Shape-v0 with :class:`ShapeFrame`'s observation, the excess seen from the
-    circle, and a press action.
+    """Shape-v0 with :class:`ShapeFrame`'s observation, the press in progress, and
+    a discrete press action in the target's frame.
 
-    Observation: :class:`ShapeFrame`'s (indices ``0 .. 12+2K+2S-1``), then ``K = 16``
-    more: the excess (body radius - target radius, x 4) at the angles ``2 pi k / K``
-    counted counter-clockwise from the circle's side of the body (index 0: the body
-    right in front of the circle), so "press where I am" and "the far side sticks
-    out" read the same wherever the circle is.
+    Observation: :class:`ShapeFrame`'s (indices ``0 .. 12+2K+2S-1``), then 4 more:
+    ``cos, sin`` of the side being pressed (in the target's frame; 0, 0 before the
+    first press), the turn still to go round the body to it (rad / pi, signed) and
+    ``busy`` (1 while the press in progress holds its side: the next action's side
+    is not taken yet).
 
-    Action ``(a_angle, a_depth)`` in ``[-1, 1]^2`` (clipped): press the body from the
-    direction ``pi a_angle`` round it from the circle's side (0: where the circle
-    is; +-1: the far side; the angle ``2 pi k / K`` of the observation's last block
-    is ``a_angle = 2 k / K``, less 2 past 1), the circle's rim ``0.05 a_depth`` (arena
-    units) inside the target's outline there. Each step the wrapper turns that into
-    the circle's velocity command: while the press direction is more than 0.3 rad
-    round the body from the circle it goes round (that way, along the tangent, at
-    the body's largest radius plus the circle's radius plus 0.02), else it heads for
-    the press point, at most one control step's move (``manipulator_speed x
-    control_dt``) at a time. One policy step is one env step; the env, its reward
-    and success are unchanged. The steering reads the circle's radius from the
-    config (``manipulator_radius``; under ``randomize`` the nominal value).
+    Action ``MultiDiscrete([8, 3])``: ``(side, depth)``. ``side`` ``k`` presses the body
+    from the direction ``2 pi k / 8`` of the target's frame (0: +x; 4: -x, where a
+    flattened side or a dent is); ``depth`` puts the circle's rim 0, 0.02 or 0.04
+    (arena units) inside the target's outline there. A side, once taken, holds until
+    the circle has got there (within 0.3 rad round the body) and pressed for 3 steps;
+    the actions' sides meanwhile are not followed (their depths are), so a policy
+    that hesitates between sides, as a sampled one does, still has one pressed
+    instead of a circle that goes one way round, then the other. Each step the
+    wrapper turns the press into the circle's velocity command: while the side is
+    more than 0.3 rad round the body from the circle it goes round (the shorter way,
+    chosen once per press, along the tangent at the body's largest radius plus the
+    circle's radius plus 0.02), else it heads for the press point, at most one
+    control step's move (``manipulator_speed x control_dt``) at a time. One policy
+    step is one env step; the env, its reward and success are unchanged. The
+    steering reads the circle's radius from the config (``manipulator_radius``; under
+    ``randomize`` the nominal value). A side or depth out of range, not an integer
+    or not finite raises ``ValueError`` naming the allowed values, and changes
+    nothing.
     """
 
     transform = ShapePressTransform
@@ -519,32 +564,33 @@ class ShapePress(_SingleFrame):
 
 class ShapePressScript:
     """The reference rule in :class:`ShapePress`'s action space, for one env: press
-    the side where the body sticks out most (the excess summed over three
-    neighbouring angles), ``depth`` (arena units) inside the target, and stay on
-    it until the excess there is below ``tolerance`` (held at least ``hold``
-    steps once the circle is there), then pick again. It reads the wrapper's
-    observation only; ``reset()`` at every episode start."""
+    the side (of the wrapper's 8) where the body sticks out most (the excess summed
+    over three neighbouring angles), 0.02 (arena units, ``depth`` 1) inside the
+    target, and stay on it until the excess there is below ``tolerance`` and the
+    press in progress is over, then pick again. It reads the wrapper's observation
+    only; ``reset()`` at every episode start."""
 
-    def __init__(self, depth: float = 0.02, tolerance: float = 0.004, hold: int = 4):
-        self.depth, self.tolerance, self.hold = depth, tolerance, hold
+    def __init__(self, depth: int = 1, tolerance: float = 0.004, share: float = 0.7):
+        self.depth, self.tolerance, self.share = depth, tolerance, share
         self.reset()
 
     def reset(self) -> None:
-        self._side, self._held = None, 0
+        self._side = None
 
     def __call__(self, obs) -> np.ndarray:
-        k = SHAPE_ANGLES
+        k, sides = SHAPE_ANGLES, ShapePressTransform.sides
         excess = np.asarray(obs[12:12 + k], dtype=np.float64) / ShapeFrameTransform.radius_scale
-        wide = np.roll(excess, 1) + excess + np.roll(excess, -1)
-        if self._side is None or (wide[self._side] < 3 * self.tolerance and self._held >= self.hold):
-            self._side, self._held = int(np.argmax(wide)), 0
-        phi = 2 * np.pi * self._side / k
-        circle = np.arctan2(obs[1], obs[0])
-        turn = (phi - circle + np.pi) % (2 * np.pi) - np.pi
-        if abs(turn) < ShapePressTransform.turn_window:
-            self._held += 1
-        a_angle = turn / np.pi
-        return np.array([a_angle, self.depth / ShapePressTransform.max_depth], dtype=np.float32)
+        wide = (np.roll(excess, 1) + excess + np.roll(excess, -1))[::k // sides]
+        busy = obs[-1] > 0.5
+        if self._side is None or (wide[self._side] < 3 * self.tolerance and not busy):
+            # of the sides that stick out nearly the most, the nearest to the circle
+            # (going round to the far side costs some 45 of the 200 steps)
+            circle = np.arctan2(obs[1], obs[0])
+            phi = 2 * np.pi * np.arange(sides) / sides
+            far = np.abs((phi - circle + np.pi) % (2 * np.pi) - np.pi)
+            near_max = wide >= self.share * wide.max()
+            self._side = int(np.flatnonzero(near_max)[np.argmin(far[near_max])])
+        return np.array([self._side, self.depth], dtype=np.int64)
 
 
 class GoalFrameVector(_VectorFrame):

@@ -31,13 +31,17 @@ def test_vector_form_matches_the_single_wrapper_per_copy(name, mode):
     venv = VECTOR_WRAPPERS[name](gym.make_vec(env_id, num_envs=N, vectorization_mode="sync",
                                               vector_kwargs={"autoreset_mode": mode}, **kwargs))
     assert venv.single_observation_space == singles[0].observation_space
+    assert venv.single_action_space == singles[0].action_space
     obs, _ = venv.reset(seed=11)
     ref = [env.reset(seed=11 + i)[0] for i, env in enumerate(singles)]
     np.testing.assert_array_equal(obs, np.stack(ref))
     assert venv.observation_space.contains(obs)
     pending = np.zeros(N, dtype=bool)  # NEXT_STEP: copies whose next step is a reset
     ends = 0
-    for actions in np.random.default_rng(3).uniform(-1, 1, size=(80, N, 2)).astype(np.float32):
+    space = singles[0].action_space  # the env's velocity box, or shape_press's (side, depth)
+    space.seed(3)
+    for actions in np.stack([[space.sample() for _ in range(N)] for _ in range(80)]):
+        assert venv.action_space.contains(actions)
         obs, _, terminated, truncated, info = venv.step(actions)
         done = terminated | truncated
         for i, env in enumerate(singles):

@@ -5,11 +5,11 @@
 # 40 elements is the default mesh (size-16 ball, 64 surface vertices, 13 sub-steps per
 # control step). The shape_press wrapper (agents/wrappers.py) shows the policy the scene
 # in the target's frame, with where the body sticks out of the target (the "excess" per
-# direction, also seen from the circle), and reads the action as a press: from which
-# side (a turn round the body from where the circle is, 0 "here", 1 "the far side")
-# and how deep; it steers the circle round the body to that side and in. It changes
-# neither dynamics, reward nor success. gSDE (use_sde) holds the exploration noise
-# for sde_sample_freq steps, so a press elsewhere is explored as a press, not jitter.
+# direction), and reads the action as a press: which of 8 sides of the target's frame
+# and how deep (3 depths, a MultiDiscrete action). It steers the circle round the body
+# to that side and in, and holds the side until the circle has pressed there for 3
+# steps, so a policy that hesitates between sides still gets one pressed. It changes
+# neither dynamics, reward nor success.
 env: GradElastic/Shape-v0
 algo: ppo
 env_kwargs:
@@ -22,8 +22,7 @@ policy: MlpPolicy
 policy_kwargs:
   net_arch: [128, 128]
   activation_fn: tanh
-  log_std_init: -2.5
-total_timesteps: 800000
+total_timesteps: 400000
 seed: 0
 torch_threads: 1
 eval_freq: 50000
@@ -37,7 +36,5 @@ learning_rate: lin_3e-4
 gamma: 0.99
 gae_lambda: 0.95
 clip_range: 0.2
-ent_coef: 0.0
+ent_coef: 0.01
 max_grad_norm: 0.5
-use_sde: true
-sde_sample_freq: 32
