@@ -22,7 +22,7 @@ policy: MlpPolicy
 policy_kwargs:
   net_arch: [128, 128]
   activation_fn: tanh
-total_timesteps: 400000
+total_timesteps: 250000
 seed: 0
 torch_threads: 1
 eval_freq: 50000
