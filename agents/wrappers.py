@@ -266,6 +266,7 @@ class ShapePressTransform(ShapeFrameTransform):
     sides = 8                        # press directions, 2 pi k / sides from the target's x axis
     depths = (0.0, 0.02, 0.04)       # the circle's rim inside the target's outline [arena units]
     hold = 3                         # steps a press lasts once the circle is there
+    pressed_scale = 20.0             # steps pressed on a side that read 1 in the observation
     turn_window = 0.3      # [rad]: farther round the body than this, the circle goes round
     clearance = 0.02       # [arena units]: gap kept to the body while going round
     radial_gain = 4.0      # per arena unit: holds the path's radius while going round
@@ -274,7 +275,7 @@ class ShapePressTransform(ShapeFrameTransform):
                  radius: float = 0.12, step: float = 0.025):
         super().__init__(raw_space, num_envs)
         self._half, self._radius, self._step = float(half), float(radius), float(step)
-        size = self.observation_space.shape[0] + 4
+        size = self.observation_space.shape[0] + 5
         self.observation_space = spaces.Box(-2.0, 2.0, shape=(size,), dtype=np.float32)
         self.action_space = spaces.MultiDiscrete([self.sides, len(self.depths)])
         self._target_fine = np.zeros((num_envs, PRESS_ANGLES))
@@ -318,8 +319,13 @@ class ShapePressTransform(ShapeFrameTransform):
         busy = (side >= 0) & (self._pressed[rows] < self.hold)
         _, m, _, c, _, _ = self._split(obs)
         turn, _ = self._turn(m, c, np.maximum(side, 0), self._cos[rows], self._sin[rows])
+        # how long the circle has pressed this side: while it holds still against the
+        # body the rest of the observation stops changing, and a policy that reads
+        # only that keeps choosing the same side (a deterministic one for ever)
+        pressed = np.minimum(self._pressed[rows] / self.pressed_scale, 2.0)
         held = np.stack([np.where(side >= 0, np.cos(phi), 0.0), np.where(side >= 0, np.sin(phi), 0.0),
-                         np.where(side >= 0, turn / np.pi, 0.0), busy.astype(np.float64)], axis=1)
+                         np.where(side >= 0, turn / np.pi, 0.0), pressed, busy.astype(np.float64)],
+                        axis=1)
         return np.concatenate([head, held.astype(np.float32)], axis=1)
 
     def _press_actions(self, actions) -> np.ndarray:
@@ -533,9 +539,10 @@ class ShapePress(_SingleFrame):
     """Shape-v0 with :class:`ShapeFrame`'s observation, the press in progress, and
     a discrete press action in the target's frame.
 
-    Observation: :class:`ShapeFrame`'s (indices ``0 .. 12+2K+2S-1``), then 4 more:
+    Observation: :class:`ShapeFrame`'s (indices ``0 .. 12+2K+2S-1``), then 5 more:
     ``cos, sin`` of the side being pressed (in the target's frame; 0, 0 before the
-    first press), the turn still to go round the body to it (rad / pi, signed) and
+    first press), the turn still to go round the body to it (rad / pi, signed), the
+    steps the circle has pressed there (/ 20, at most 2; a new side starts at 0) and
     ``busy`` (1 while the press in progress holds its side: the next action's side
     is not taken yet).
 

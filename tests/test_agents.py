@@ -266,8 +266,8 @@ def test_shape_press_goes_round_the_body_then_presses_the_chosen_side():
     assert env.action_space == spaces.MultiDiscrete([sides, len(ShapePressTransform.depths)])
     obs, _ = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape
-    assert env.observation_space.shape[0] == 12 + 2 * SHAPE_ANGLES + 2 * len(base._surface) + 4
-    np.testing.assert_array_equal(obs[-4:], 0.0)  # no press yet
+    assert env.observation_space.shape[0] == 12 + 2 * SHAPE_ANGLES + 2 * len(base._surface) + 5
+    np.testing.assert_array_equal(obs[-5:], 0.0)  # no press yet
 
     def side():  # the circle's direction from the body's centre, in the target's frame
         return float(np.arctan2(obs[1], obs[0]))
@@ -281,7 +281,7 @@ def test_shape_press_goes_round_the_body_then_presses_the_chosen_side():
         obs, *_ = env.step(np.array([far, 1]))
         gaps.append(base.manipulator_gap())
         angles.append(side())
-        np.testing.assert_allclose(obs[-4:-2], [np.cos(phi), np.sin(phi)], atol=1e-6)
+        np.testing.assert_allclose(obs[-5:-3], [np.cos(phi), np.sin(phi)], atol=1e-6)
         if abs(_wrap(phi - side())) < frame.turn_window:
             break
     assert abs(_wrap(phi - side())) < frame.turn_window
@@ -319,16 +319,17 @@ def test_shape_press_holds_a_side_until_the_circle_has_pressed_there():
     for _ in range(120):
         # hesitation between sides, as a sampled policy does: not followed
         obs, *_ = env.step(np.array([rng.integers(sides), 1]))
-        np.testing.assert_allclose(obs[-4:-2], [np.cos(phi), np.sin(phi)], atol=1e-6)
+        np.testing.assert_allclose(obs[-5:-3], [np.cos(phi), np.sin(phi)], atol=1e-6)
         assert frame._way[0] == way
         if frame._pressed[0] >= frame.hold:
             break
     assert frame._pressed[0] == frame.hold
     assert obs[-1] == 0.0  # the press is over: the next side is taken
+    assert obs[-2] == np.float32(frame.hold / frame.pressed_scale)
     obs, *_ = env.step(np.array([other, 1]))
     psi = 2 * np.pi * other / sides
-    np.testing.assert_allclose(obs[-4:-2], [np.cos(psi), np.sin(psi)], atol=1e-6)
-    assert obs[-1] == 1.0
+    np.testing.assert_allclose(obs[-5:-3], [np.cos(psi), np.sin(psi)], atol=1e-6)
+    assert obs[-1] == 1.0 and obs[-2] == 0.0  # a new side: its own count of steps
 
 
 def test_shape_press_refuses_bad_actions_and_changes_nothing():
