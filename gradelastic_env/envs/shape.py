@@ -20,8 +20,8 @@ __all__ = ["ShapeEnv", "IouTask", "TARGETS", "ONE_SIDED_TARGETS", "target_outlin
 # (squeeze_0.65, squeeze_0.7), 0.78 / 0.82 (flat_0.4, flat_0.5) and 0.82 / 0.78
 # (dent_0.7, dent_0.9), below success_threshold (0.88); a scripted "press the side
 # where the body sticks out most, and stay on it until it is in" policy
-# (agents.wrappers.ShapePressScript) reaches 0.88 in 100 of 100 episodes, the
-# two-sided kinds in 53-115 steps on average (of the 200).
+# (agents.wrappers.ShapePressScript) reaches 0.88 in 100 of 100 episodes (seeds
+# 1000000-1000099), the two-sided kinds in 47-140 steps on average (of the 200).
 TARGETS = ("ellipse_1.4", "ellipse_1.5", "squeeze_0.65", "squeeze_0.7",
            "flat_0.4", "flat_0.5", "dent_0.7", "dent_0.9")
 # The kinds a single press from one side reaches (the family before the two-sided
