@@ -572,9 +572,10 @@ class ShapePress(_SingleFrame):
 class ShapePressScript:
     """The reference rule in :class:`ShapePress`'s action space, for one env: press
     the side (of the wrapper's 8) where the body sticks out most (the excess summed
-    over three neighbouring angles), 0.02 (arena units, ``depth`` 1) inside the
-    target, and stay on it until the excess there is below ``tolerance`` and the
-    press in progress is over, then pick again. It reads the wrapper's observation
+    over three neighbouring angles; of the sides within ``share`` of the most, the
+    nearest to the circle), 0.02 (arena units, ``depth`` 1) inside the target, and
+    stay on it until the excess there is below ``tolerance`` and the press in
+    progress is over, then pick again. It reads the wrapper's observation
     only; ``reset()`` at every episode start."""
 
     def __init__(self, depth: int = 1, tolerance: float = 0.004, share: float = 0.7):
