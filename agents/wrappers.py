@@ -171,7 +171,6 @@ class GoalFrame3DTransform(GoalFrameTransform):
 
 
 SHAPE_ANGLES = 16
-PRESS_ANGLES = 64  # the target's radius table the press steering reads
 
 
 def _polar_radius(points: np.ndarray, n: int = SHAPE_ANGLES) -> np.ndarray:
@@ -278,7 +277,7 @@ class ShapePressTransform(ShapeFrameTransform):
         size = self.observation_space.shape[0] + 5
         self.observation_space = spaces.Box(-2.0, 2.0, shape=(size,), dtype=np.float32)
         self.action_space = spaces.MultiDiscrete([self.sides, len(self.depths)])
-        self._target_fine = np.zeros((num_envs, PRESS_ANGLES))
+        self._target_side = np.zeros((num_envs, self.sides))  # the target's radius per side
         # the press in progress per copy: its side (-1: none yet), the way round it
         # goes (+1 counter-clockwise, -1 clockwise, 0 not chosen) and the steps it has
         # pressed since the circle got there
@@ -298,7 +297,7 @@ class ShapePressTransform(ShapeFrameTransform):
         rows = self._rows(rows)
         _, _, _, c, _, target = self._split(obs)
         cos, sin = self._cos[rows], self._sin[rows]
-        self._target_fine[rows] = _polar_radius(_rotate(cos, sin, target - c[:, None]), PRESS_ANGLES)
+        self._target_side[rows] = _polar_radius(_rotate(cos, sin, target - c[:, None]), self.sides)
         self._side[rows], self._way[rows], self._pressed[rows] = -1, 0.0, 0
 
     def _turn(self, m, c, side, cos, sin):
@@ -356,11 +355,8 @@ class ShapePressTransform(ShapeFrameTransform):
         d = m - c
         dist = np.hypot(d[:, 0], d[:, 1])
         radial = d / np.maximum(dist, 1e-9)[:, None]
-        # the target's radius in the press direction (its table is in the target frame)
-        phi = 2 * np.pi * self._side / self.sides
-        grid = 2 * np.pi * np.arange(PRESS_ANGLES + 1) / PRESS_ANGLES
-        table = np.concatenate([self._target_fine, self._target_fine[:, :1]], axis=1)
-        target_r = np.array([np.interp(p, grid, row) * h for p, row in zip(phi, table)])
+        # the target's radius in the press direction
+        target_r = self._target_side[np.arange(self.num_envs), self._side] * h
         # going round: along the tangent the chosen way, at the body's largest radius
         # plus the circle and a clearance
         reach = np.max(np.hypot(*(surface - c[:, None]).transpose(2, 0, 1)), axis=1)
