@@ -104,6 +104,28 @@ def test_push3d_success_when_the_body_is_on_the_goal():
     assert info["distance"] < base.config["goal_tolerance"]
 
 
+def test_no_vertex_ends_a_step_inside_the_table_or_a_wall():
+    # the self-contact's projections run after the vertex pass has put every vertex on
+    # the allowed side of the table and walls; they must not leave one behind it (before
+    # the walls were held within the passes: 165 of these 1,000 random Push3D-v0 steps
+    # ended with a vertex up to 0.0011 m inside the table, from the fourth episode on)
+    env = gym.make(PUSH3D)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    world = env.unwrapped.world
+    normals = np.array([np.asarray(p.normal, dtype=float) / np.linalg.norm(p.normal)
+                        for p in world.planes])
+    offsets = np.array([p.offset / np.linalg.norm(p.normal) for p in world.planes])
+    assert len(offsets) == 5  # the table and the arena's four walls
+    deepest = 0.0
+    for _ in range(1000):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        deepest = min(deepest, float((world.positions @ normals.T - offsets).min()))
+        if terminated or truncated:
+            env.reset()
+    assert deepest >= 0.0
+
+
 def test_the_sphere_stays_above_the_table_and_inside_the_arena():
     env = gym.make(SHAPE3D)
     base = env.unwrapped

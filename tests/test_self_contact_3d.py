@@ -299,16 +299,26 @@ def test_a_ball_thrown_at_the_floor_keeps_its_elements_the_right_way_out():
     X = np.asarray(mesh.rest_positions)
     v = np.zeros_like(X)
     v[:, 2] = -10.0
-    worst = {}
+    floor = X[:, 2].min() - 0.5
+    worst, deepest = {}, {}
     for on in (True, False):
-        w = World(mesh, floor=X[:, 2].min() - 0.5, self_contact=on)
+        w = World(mesh, floor=floor, self_contact=on)
         w.set_positions(X, v)
         assert not w.tangled
-        worst[on] = min(fan_ratios(mesh, w.positions).min() for _ in range(30) if w.step())
-    # reached: 0.078 (the sweeps stop at CONSTRAINT_PASSES a little short of the
-    # floor 0.1: with 16 instead of 4, 0.086); without: -0.59
-    assert worst[True] > 0.06
+        worst[on], deepest[on] = np.inf, np.inf
+        for _ in range(30):
+            w.step()
+            worst[on] = min(worst[on], fan_ratios(mesh, w.positions).min())
+            deepest[on] = min(deepest[on], w.positions[:, 2].min() - floor)
+    # reached: 0.010 with the floor held within the constraint passes (the ball is
+    # flattened to a sixth of its height and every pass of every sub-step still
+    # projects; 0.033 with 8 passes, 0.078 with 16). Before the walls were held there,
+    # the projections let vertices 0.17 voxels through the floor and the fans kept
+    # 0.078; without the fans' floors: -0.59
+    assert worst[True] > 0.005
     assert worst[False] < 0.0
+    # the projections leave no vertex inside the floor (before: 0.17 voxels deep)
+    assert deepest[True] >= 0.0 and deepest[False] >= 0.0
 
 
 def u_shape():

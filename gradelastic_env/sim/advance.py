@@ -57,7 +57,8 @@ from . import elastic as _elastic_module
 from . import self_contact as _self_contact_module
 from . import self_contact_3d as _self_contact_3d_module
 from . import tangled as _tangled_module
-from .contact import circle_contact_sides, cylinder_contact_faces, sphere_contact_faces
+from .contact import (circle_contact_sides, clamp_half_planes, cylinder_contact_faces,
+                      sphere_contact_faces)
 from .elastic import (
     element_energy_range,
     element_range_2d,
@@ -170,13 +171,14 @@ def _manipulator_contact(dt, state, body, manipulator):
 
 
 @njit(cache=True)
-def _contacts(dt, state, body, manipulator, self_contact, work, tangles):
+def _contacts(dt, state, body, manipulator, self_contact, work, tangles, surroundings):
     """The sub-step's contacts: the manipulator moves by ``mvel · dt`` and its contact
     is resolved; then, with self-contact on, the body's constraints against itself
-    (:func:`gradelastic_env.sim.self_contact.self_contact_sweep`) and the
-    manipulator's contact again, in turn, until a sweep of the constraints projects
-    nothing (at most ``CONSTRAINT_PASSES``), so that the step ends with the
-    manipulator resolved (3D: :func:`~gradelastic_env.sim.self_contact_3d.self_contact_sweep_3d`).
+    (:func:`gradelastic_env.sim.self_contact.self_contact_sweep`), the
+    manipulator's contact again and the walls, in turn, until a sweep of the
+    constraints projects nothing (at most ``CONSTRAINT_PASSES``), so that the step
+    ends with the manipulator resolved and no vertex inside a wall (3D:
+    :func:`~gradelastic_env.sim.self_contact_3d.self_contact_sweep_3d`).
     Returns the largest number of edges (triangles) the manipulator touched in one
     call."""
     x, v, _, q = state
@@ -207,6 +209,10 @@ def _contacts(dt, state, body, manipulator, self_contact, work, tangles):
                 break
             if has_manip:
                 contacts = max(contacts, _manipulator_contact(dt, state, body, manipulator))
+            # the projections move vertices without regard to the walls: put any they
+            # pushed through one back on its surface within the passes, so the next
+            # sweep meets its floors with the walls held
+            clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
         if projected != 0:  # every pass projected: the world looks for a tangled body
             status[4] += 1
     return contacts
@@ -269,7 +275,8 @@ def advance(n_sub, dt, energy_limit, travel, state, body, material, surroundings
         if fastest * dt > travel:  # the caller redoes the step with more sub-steps
             return s, energy, contacts, energy, True, 0.0, 0.0, 0.0, fastest
         contacts = max(contacts,
-                       _contacts(dt, state, body, manipulator, self_contact, work, tangles))
+                       _contacts(dt, state, body, manipulator, self_contact, work, tangles,
+                                 surroundings))
     _share_rotation(tangled, state, body, material, tangles)
     _end_energy(0, n_el, tangled, state, body, material, work)
     return _summary(n_sub, energy, contacts, fastest, state, body, surroundings, work)
@@ -311,7 +318,8 @@ def advance_parallel(n_sub, dt, energy_limit, travel, state, body, material, sur
         if fastest * dt > travel:
             return s, energy, contacts, energy, True, 0.0, 0.0, 0.0, fastest
         contacts = max(contacts,
-                       _contacts(dt, state, body, manipulator, self_contact, work, tangles))
+                       _contacts(dt, state, body, manipulator, self_contact, work, tangles,
+                                 surroundings))
     _share_rotation(tangled, state, body, material, tangles)
     for c in prange(nc_el):
         _end_energy(n_el * c // nc_el, n_el * (c + 1) // nc_el, tangled, state, body, material, work)

@@ -111,6 +111,7 @@ __all__ = [
     "DEPTH_TOLERANCE",
     "circle_contact",
     "circle_contact_sides",
+    "clamp_half_planes",
     "closest_to_axis",
     "cylinder_contact",
     "cylinder_contact_faces",
@@ -1035,3 +1036,29 @@ def cylinder_contact_faces(
     m = _gather(x, faces, near, qx, qy, center[2], rs, True)
     return _triangle_sweep(x, v, inv_mass, near[:m], True, center, velocity, radius,
                            friction, dt, force_out)
+
+
+@njit(cache=True)
+def clamp_half_planes(x, v, inv_mass, plane_normal, plane_offset):
+    """Free vertices (``inv_mass > 0``) inside a half-plane ``n·x < offset`` back onto
+    its boundary, their approaching normal velocity removed (no friction: what is left
+    of a vertex's way into a wall after the constraint passes that pushed it there).
+    Returns how many were moved."""
+    moved = 0
+    d = x.shape[1]
+    for p in range(plane_offset.shape[0]):
+        for i in range(x.shape[0]):
+            if not inv_mass[i] > 0.0:
+                continue
+            dist = -plane_offset[p]
+            vn = 0.0
+            for a in range(d):
+                dist += plane_normal[p, a] * x[i, a]
+                vn += plane_normal[p, a] * v[i, a]
+            if dist < 0.0:
+                moved += 1
+                for a in range(d):
+                    x[i, a] -= dist * plane_normal[p, a]
+                    if vn < 0.0:
+                        v[i, a] -= vn * plane_normal[p, a]
+    return moved

@@ -83,8 +83,9 @@ angular momentum: :func:`_restore_spin`). Momentum and angular momentum
    exceed how far a vertex moves toward an edge in one sub-step; the world uses
    0.3 voxels, above the manipulator's quarter voxel per sub-step.
 
-The three are swept in turn, and the manipulator's contact after each sweep,
-until a sweep projects nothing (at most ``CONSTRAINT_PASSES`` per sub-step): one
+The three are swept in turn, and the manipulator's contact and the walls (any
+vertex a sweep pushed through one put back on it) after each sweep, until a sweep
+projects nothing (at most ``CONSTRAINT_PASSES`` per sub-step): one
 sweep leaves each kind undoing part of what the others did. A start with
 elements turned inside out on purpose (a mirrored or scrambled body) must pass
 through itself to recover: the world marks it *tangled* (so it does a body the

@@ -98,12 +98,17 @@ Cost when nothing is near: the element pass's gate skips every element below
 ``exclude`` is at least a voxel apart, beyond the margin): a sub-step pays a test
 per element and the drift of the surface vertices.
 
+The projections run after the vertex pass's floor and walls and do not look at
+them, so the world puts any vertex they pushed through a half-plane back on it after
+each sweep (:func:`~gradelastic_env.sim.contact.clamp_half_planes`), and the next
+sweep meets the floors with the walls held (before, a vertex could end a step up to
+0.17 voxels inside a floor).
+
 What it does not do (measured on a ball 8): the sweeps stop at
-``CONSTRAINT_PASSES``, so after a hard impact (10 voxels/s flat onto a floor) the
-fan tetrahedra are held at about 0.8 of their floor, not on it (none inside out:
--0.6 without); the projections run after the vertex pass's floor and walls, so they
-can push a vertex up to about 0.3 voxels through a half-plane, which the next
-sub-step puts back; two parts closing faster than about 14 voxels/s (7 each) can
+``CONSTRAINT_PASSES``, so after a hard impact (10 voxels/s flat onto a floor, the
+ball flattened to a sixth of its height) every pass of every sub-step still projects
+and the worst fan tetrahedron keeps 0.010 of its rest volume, a tenth of its floor
+(none inside out: -0.6 without; 0.033 with 8 passes, 0.078 with 16); two parts closing faster than about 14 voxels/s (7 each) can
 still pass the thickness between sub-steps despite the world's travel bound; and a
 kinematic manipulator that presses the body far into a floor fights the floors, so
 the sub-steps and the cost of a control step grow many times.
