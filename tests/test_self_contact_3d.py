@@ -251,6 +251,43 @@ def test_a_vertex_pushed_through_its_element_is_put_back_keeping_momentum():
     np.testing.assert_allclose(L1, L0, rtol=0, atol=1e-15 * sl)  # (1e-3 without the spin)
 
 
+def test_a_vertex_on_a_wall_slides_along_it_while_the_floor_is_met():
+    # a single voxel squashed onto the plane z = 0 with one bottom corner pushed up
+    # through its centre: the projection meets the floor with the other vertices and
+    # moves the bottom ones only along the wall (given the walls), not into it
+    mesh = build_mesh(np.ones((1, 1, 1), dtype=bool))
+    offsets, entries = sc.tetrahedra(mesh)
+    q = np.array(mesh.element_rest_offsets)
+    x = np.array(mesh.rest_positions, dtype=float)
+    bottom = np.flatnonzero(x[:, 2] == x[:, 2].min())
+    x[:, 2] -= x[:, 2].min()
+    x[:, 2] *= 0.3  # squashed to 0.3 of its height, the bottom face on z = 0
+    c = x.mean(axis=0)
+    x[bottom[0]] = c - 0.5 * (x[bottom[0]] - c)  # a corner through the centre
+    x[bottom[0], 2] = 0.0
+    args = (mesh.element_offsets, mesh.element_vertices, q)
+    assert not sc.body_is_sound_3d(x, *args, offsets, entries)
+    inv = np.ones(mesh.n_vertices)
+    hot = np.full(mesh.n_elements, np.inf)
+    cold = np.zeros(mesh.n_elements)
+    normal, offset = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
+    free = x.copy()
+    for _ in range(20):  # without walls: the bottom vertices are pushed below z = 0
+        if sc.keep_elements_unfolded_3d(free, np.zeros_like(x), inv, *args, hot, cold,
+                                        offsets, entries) == 0:
+            break
+    assert sc.body_is_sound_3d(free, *args, offsets, entries)
+    assert free[bottom, 2].min() < -1e-3
+    held = x.copy()
+    for _ in range(20):
+        if sc.keep_elements_unfolded_3d(held, np.zeros_like(x), inv, *args, hot, cold,
+                                        offsets, entries, None, None, normal, offset) == 0:
+            break
+    assert sc.body_is_sound_3d(held, *args, offsets, entries)
+    assert held[bottom, 2].min() >= 0.0  # on the wall, not through it
+    assert not np.allclose(held[bottom, :2], x[bottom, :2])  # they slid along it
+
+
 def two_blocks(gap=2):
     """Two 4x4x4 cubes side by side along x, ``gap`` voxels apart, as one mesh."""
     vox = np.zeros((10 + gap, 6, 6), dtype=bool)
@@ -310,12 +347,12 @@ def test_a_ball_thrown_at_the_floor_keeps_its_elements_the_right_way_out():
             w.step()
             worst[on] = min(worst[on], fan_ratios(mesh, w.positions).min())
             deepest[on] = min(deepest[on], w.positions[:, 2].min() - floor)
-    # reached: 0.010 with the floor held within the constraint passes (the ball is
-    # flattened to a sixth of its height and every pass of every sub-step still
-    # projects; 0.033 with 8 passes, 0.078 with 16). Before the walls were held there,
-    # the projections let vertices 0.17 voxels through the floor and the fans kept
-    # 0.078; without the fans' floors: -0.59
-    assert worst[True] > 0.005
+    # reached: 0.055 (the ball is flattened to a sixth of its height, every pass of
+    # every sub-step still projects, and the floors then get the last word). Before the
+    # walls were held within the passes the projections let vertices 0.17 voxels
+    # through the floor (the fans kept 0.078); holding them without that last word:
+    # 0.010; without the fans' floors: -0.59
+    assert worst[True] > 0.03
     assert worst[False] < 0.0
     # the projections leave no vertex inside the floor (before: 0.17 voxels deep)
     assert deepest[True] >= 0.0 and deepest[False] >= 0.0

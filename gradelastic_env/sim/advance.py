@@ -70,8 +70,8 @@ from .elastic import (
     vertex_range_3d,
 )
 from .numba_cache import tie_cache_to_callees
-from .self_contact import CONSTRAINT_PASSES, self_contact_sweep
-from .self_contact_3d import self_contact_sweep_3d
+from .self_contact import CONSTRAINT_PASSES, keep_elements_unfolded, self_contact_sweep
+from .self_contact_3d import keep_elements_unfolded_3d, self_contact_sweep_3d
 from .tangled import SHARED_ROTATION_ITERATIONS, shared_rotations
 
 __all__ = ["advance", "advance_parallel", "advance_batch", "advance_batch_parallel",
@@ -204,7 +204,8 @@ def _contacts(dt, state, body, manipulator, self_contact, work, tangles, surroun
                                                   gate, pair_offsets, pair_entries, rest, edges,
                                                   surface_vertices, order, keys, reference,
                                                   candidates, status, thickness, margin,
-                                                  exclude, tangles[0], tangles[4], tangles[1])
+                                                  exclude, tangles[0], tangles[4], tangles[1],
+                                                  surroundings[4], surroundings[5])
             if projected == 0:
                 break
             if has_manip:
@@ -215,6 +216,21 @@ def _contacts(dt, state, body, manipulator, self_contact, work, tangles, surroun
             clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
         if projected != 0:  # every pass projected: the world looks for a tangled body
             status[4] += 1
+            # the passes did not settle (a hard impact): the elements' floors get the
+            # last word, then the walls, so that what the last sweep's pairs, the
+            # manipulator and the walls undid of the floors does not end the sub-step
+            # inside out (a ball 8 thrown at a floor at 6-14 voxels/s: its worst fan
+            # tetrahedron at 0.059 of its rest volume on average over ten throws, none
+            # inside out; without this pass -0.036, 25 steps with one inside out)
+            if x.shape[1] == 2:
+                keep_elements_unfolded(x, v, body[8], body[0], body[1], q, work[1], gate,
+                                       pair_offsets, pair_entries, tangles[0], tangles[1])
+                clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
+            else:
+                keep_elements_unfolded_3d(x, v, body[8], body[0], body[1], q, work[1], gate,
+                                          pair_offsets, pair_entries, tangles[0], tangles[1],
+                                          surroundings[4], surroundings[5])
+                clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
     return contacts
 
 

@@ -98,17 +98,18 @@ Cost when nothing is near: the element pass's gate skips every element below
 ``exclude`` is at least a voxel apart, beyond the margin): a sub-step pays a test
 per element and the drift of the surface vertices.
 
-The projections run after the vertex pass's floor and walls and do not look at
-them, so the world puts any vertex they pushed through a half-plane back on it after
-each sweep (:func:`~gradelastic_env.sim.contact.clamp_half_planes`), and the next
-sweep meets the floors with the walls held (before, a vertex could end a step up to
-0.17 voxels inside a floor).
+The projections run after the vertex pass's floor and walls: the floors' moves of a
+vertex resting on a wall keep only their part along it (:func:`_along_walls`), and
+the world puts any vertex the other projections pushed through a half-plane back on
+it after each sweep (:func:`~gradelastic_env.sim.contact.clamp_half_planes`), so no
+vertex ends a sub-step inside a wall (before, one could end a step up to 0.3 voxels
+inside a floor). When every pass still projects (a hard impact), the floors have the
+last word and the walls after them (``advance._contacts``).
 
 What it does not do (measured on a ball 8): the sweeps stop at
 ``CONSTRAINT_PASSES``, so after a hard impact (10 voxels/s flat onto a floor, the
-ball flattened to a sixth of its height) every pass of every sub-step still projects
-and the worst fan tetrahedron keeps 0.010 of its rest volume, a tenth of its floor
-(none inside out: -0.6 without; 0.033 with 8 passes, 0.078 with 16); two parts closing faster than about 14 voxels/s (7 each) can
+ball flattened to a sixth of its height) the worst fan tetrahedron keeps 0.055 of its
+rest volume, about half its floor (none inside out: -0.6 without); two parts closing faster than about 14 voxels/s (7 each) can
 still pass the thickness between sub-steps despite the world's travel bound; and a
 kinematic manipulator that presses the body far into a floor fights the floors, so
 the sub-steps and the cost of a control step grow many times.
@@ -479,11 +480,38 @@ def _gradient(m, k0, ka, kb, kc, g0x, g0y, g0z, gax, gay, gaz, gbx, gby, gbz, gc
     return sx, sy, sz
 
 
+# A vertex this close to a wall (relative to its element's size) rests on it.
+_ON_WALL = 1e-9
+
+
 @njit(cache=True)
-def _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, r, floor, now):
+def _along_walls(x, u, dx, dy, dz, plane_normal, plane_offset, reach):
+    """The move ``(dx, dy, dz)`` of vertex ``u`` without the part that would take it
+    into a half-plane ``n·x >= offset`` it rests on (within ``reach``): a vertex the
+    walls hold slides along them, so a floor is met by the others and not undone by
+    the walls after the sweep."""
+    for p in range(plane_offset.shape[0]):
+        nx = plane_normal[p, 0]
+        ny = plane_normal[p, 1]
+        nz = plane_normal[p, 2]
+        if nx * x[u, 0] + ny * x[u, 1] + nz * x[u, 2] - plane_offset[p] > reach:
+            continue
+        into = nx * dx + ny * dy + nz * dz
+        if into < 0.0:
+            dx -= into * nx
+            dy -= into * ny
+            dz -= into * nz
+    return dx, dy, dz
+
+
+@njit(cache=True)
+def _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, r, floor, now,
+                         plane_normal, plane_offset, reach):
     """Move the element's vertices along the gradient of row ``r``'s volume so that it
     reaches ``floor`` (mass-weighted), remove its shrinking rate and give back the
-    angular momentum of the move (see the module docstring)."""
+    angular momentum of the move (see the module docstring). A vertex resting on a
+    wall (``plane_normal``, ``plane_offset``; within ``reach``) moves only along it
+    (:func:`_along_walls`): the wall takes the rest, as it takes a vertex's weight."""
     k0 = tet_entries[r, 0]
     ka = tet_entries[r, 1]
     kb = tet_entries[r, 2]
@@ -518,8 +546,10 @@ def _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, 
         u = element_vertices[m]
         dx, dy, dz = _gradient(m, k0, ka, kb, kc, g0x, g0y, g0z, gax, gay, gaz, gbx, gby, gbz,
                                gcx, gcy, gcz, sx, sy, sz)
-        wsum += inv_mass[u] * (dx * dx + dy * dy + dz * dz)
         rate += v[u, 0] * dx + v[u, 1] * dy + v[u, 2] * dz
+        # (g·d = |d|² for the move d along the walls, so λ Σ w |d|² is the volume's gain)
+        dx, dy, dz = _along_walls(x, u, dx, dy, dz, plane_normal, plane_offset, reach)
+        wsum += inv_mass[u] * (dx * dx + dy * dy + dz * dz)
     if not wsum > 0.0:
         return False
     lam = (floor - now) / wsum
@@ -531,6 +561,7 @@ def _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, 
         u = element_vertices[m]
         dx, dy, dz = _gradient(m, k0, ka, kb, kc, g0x, g0y, g0z, gax, gay, gaz, gbx, gby, gbz,
                                gcx, gcy, gcz, sx, sy, sz)
+        dx, dy, dz = _along_walls(x, u, dx, dy, dz, plane_normal, plane_offset, reach)
         w = inv_mass[u]
         x[u, 0] += w * lam * dx
         x[u, 1] += w * lam * dy
@@ -549,13 +580,21 @@ def _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries, 
 @njit(cache=True)
 def keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices, q,
                               elem_energy, gate_energy, tet_offsets, tet_entries,
-                              element_body=None, body_tangled=None):
+                              element_body=None, body_tangled=None, plane_normal=None,
+                              plane_offset=None):
     """Constraints 1 and 2 of the module docstring: project every fan and
     opposite-face tetrahedron below its floor back onto it (floors from the current
     rest offsets ``q``) and remove its shrinking rate; elements whose elastic energy
     is below ``gate_energy`` are skipped, as in 2D, and so are the elements of a
-    tangled body (``body_tangled[element_body[e]]``, when given). Returns the number
-    of tetrahedra projected."""
+    tangled body (``body_tangled[element_body[e]]``, when given). The vertices that
+    rest on a wall (``plane_normal (P, 3)``, ``plane_offset (P,)``, when given) move
+    only along it. Returns the number of tetrahedra projected."""
+    if plane_offset is None:
+        normals = np.zeros((0, 3))
+        offsets_ = np.zeros(0)
+    else:
+        normals = plane_normal
+        offsets_ = plane_offset
     projected = 0
     for e in range(element_offsets.shape[0] - 1):
         if elem_energy[e] < gate_energy[e]:
@@ -583,8 +622,10 @@ def keep_elements_unfolded_3d(x, v, inv_mass, element_offsets, element_vertices,
                 floor = _floor(q, tet_entries, r, volume)
                 if floor == -np.inf or now >= (1.0 - _SLACK) * floor:
                     continue
+                # resting on a wall: as close as the vertex pass leaves it (its round-off)
+                reach = _ON_WALL * volume ** (1.0 / 3.0)
                 if _project_tetrahedron(x, v, inv_mass, element_vertices, lo, hi, tet_entries,
-                                        r, floor, now):
+                                        r, floor, now, normals, offsets_, reach):
                     here += 1
                     cx, cy, cz = _centre(x, element_vertices, lo, hi)  # it moved with them
             projected += here
@@ -916,20 +957,22 @@ def self_contact_sweep_3d(x, v, inv_mass, element_offsets, element_vertices, q, 
                           gate_energy, tet_offsets, tet_entries, rest, surface_tris,
                           surface_vertices, order, keys, reference, candidates, status,
                           thickness, margin, exclude, element_body, vertex_body,
-                          body_tangled):
+                          body_tangled, plane_normal, plane_offset):
     """One sweep over the three constraints (the 3D
     :func:`~gradelastic_env.sim.self_contact.self_contact_sweep`, with the same
-    arguments and ``status``; a tangled body is left alone). Returns the number of
-    tetrahedra and surface pairs projected."""
+    arguments and ``status``, and the walls ``plane_normal``, ``plane_offset`` the
+    floors' projections slide along; a tangled body is left alone). Returns the number
+    of tetrahedra and surface pairs projected."""
     if status[3] != 0:
         projected = keep_elements_unfolded_3d(x, v, inv_mass, element_offsets,
                                               element_vertices, q, elem_energy, gate_energy,
                                               tet_offsets, tet_entries, element_body,
-                                              body_tangled)
+                                              body_tangled, plane_normal, plane_offset)
     else:  # (no lookups in the common case)
         projected = keep_elements_unfolded_3d(x, v, inv_mass, element_offsets,
                                               element_vertices, q, elem_energy, gate_energy,
-                                              tet_offsets, tet_entries)
+                                              tet_offsets, tet_entries, None, None,
+                                              plane_normal, plane_offset)
     if (status[0] == 0
             or 2.0 * surface_drift_3d(x, surface_vertices, reference) > margin - thickness):
         count, complete = list_candidates_3d(x, rest, surface_tris, surface_vertices, order,
