@@ -216,21 +216,31 @@ def _contacts(dt, state, body, manipulator, self_contact, work, tangles, surroun
             clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
         if projected != 0:  # every pass projected: the world looks for a tangled body
             status[4] += 1
-            # the passes did not settle (a hard impact): the elements' floors get the
-            # last word, then the walls, so that what the last sweep's pairs, the
-            # manipulator and the walls undid of the floors does not end the sub-step
-            # inside out (a ball 8 thrown at a floor at 6-14 voxels/s: its worst fan
-            # tetrahedron at 0.059 of its rest volume on average over ten throws, none
-            # inside out; without this pass -0.036, 25 steps with one inside out)
-            if x.shape[1] == 2:
+            # the passes did not settle (a hard impact): one more pass of the elements'
+            # floors, then the manipulator and the walls as after every pass, so that
+            # what the last sweep's pairs, the manipulator and the walls undid of the
+            # floors does not end the sub-step inside out (a ball 8 thrown at a floor at
+            # 6-14 voxels/s: its worst fan tetrahedron at 0.059 of its rest volume on
+            # average over ten throws, none inside out; without this pass -0.036, 25
+            # steps with one inside out)
+            # (a tangled body left alone, as in the sweeps: looked up only while one is)
+            if x.shape[1] == 2 and status[3] != 0:
                 keep_elements_unfolded(x, v, body[8], body[0], body[1], q, work[1], gate,
                                        pair_offsets, pair_entries, tangles[0], tangles[1])
-                clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
-            else:
+            elif x.shape[1] == 2:
+                keep_elements_unfolded(x, v, body[8], body[0], body[1], q, work[1], gate,
+                                       pair_offsets, pair_entries)
+            elif status[3] != 0:
                 keep_elements_unfolded_3d(x, v, body[8], body[0], body[1], q, work[1], gate,
                                           pair_offsets, pair_entries, tangles[0], tangles[1],
                                           surroundings[4], surroundings[5])
-                clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
+            else:
+                keep_elements_unfolded_3d(x, v, body[8], body[0], body[1], q, work[1], gate,
+                                          pair_offsets, pair_entries, None, None,
+                                          surroundings[4], surroundings[5])
+            if has_manip:
+                contacts = max(contacts, _manipulator_contact(dt, state, body, manipulator))
+            clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
     return contacts
 
 
