@@ -192,6 +192,7 @@ def _contacts(dt, state, body, manipulator, self_contact, work, tangles, surroun
      reference, candidates, status, thickness, margin, exclude) = self_contact
     if on:
         projected = 0
+        walled = 0  # vertices the walls took back from the last pass's projections
         for _ in range(CONSTRAINT_PASSES):
             if x.shape[1] == 2:
                 projected = self_contact_sweep(x, v, body[8], body[0], body[1], q, work[1],
@@ -213,16 +214,19 @@ def _contacts(dt, state, body, manipulator, self_contact, work, tangles, surroun
             # the projections move vertices without regard to the walls: put any they
             # pushed through one back on its surface within the passes, so the next
             # sweep meets its floors with the walls held
-            clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
+            walled = clamp_half_planes(x, v, body[8], surroundings[4], surroundings[5])
         if projected != 0:  # every pass projected: the world looks for a tangled body
             status[4] += 1
-            # the passes did not settle (a hard impact): one more pass of the elements'
-            # floors, then the manipulator and the walls as after every pass, so that
-            # what the last sweep's pairs, the manipulator and the walls undid of the
-            # floors does not end the sub-step inside out (a ball 8 thrown at a floor at
-            # 6-14 voxels/s: its worst fan tetrahedron at 0.059 of its rest volume on
-            # average over ten throws, none inside out; without this pass -0.036, 25
-            # steps with one inside out)
+        if projected != 0 and walled != 0:
+            # the passes did not settle and the walls took vertices back from the last
+            # one (a hard impact on a wall): one more pass of the elements' floors, then
+            # the manipulator and the walls as after every pass, so that what the walls
+            # undid of the floors does not end the sub-step inside out (a ball 8 thrown
+            # at a floor at 6-14 voxels/s: its worst fan tetrahedron at 0.053 of its
+            # rest volume on average over ten throws, none inside out; without this pass
+            # -0.036, 25 steps with one inside out). Away from the walls the floors
+            # yield as before: there the extra pass had pushed a 3D body thrown at the
+            # still sphere into it and kept it from recovering
             # (a tangled body left alone, as in the sweeps: looked up only while one is)
             if x.shape[1] == 2 and status[3] != 0:
                 keep_elements_unfolded(x, v, body[8], body[0], body[1], q, work[1], gate,

@@ -86,7 +86,8 @@ angular momentum: :func:`_restore_spin`). Momentum and angular momentum
 The three are swept in turn, and the manipulator's contact and the walls (any
 vertex a sweep pushed through one put back on it) after each sweep, until a sweep
 projects nothing (at most ``CONSTRAINT_PASSES`` per sub-step; if every pass still
-projected, a last floors-only pass and the walls after it): one
+projected and the walls took vertices back from the last, one more pass of the
+floors, the manipulator and the walls): one
 sweep leaves each kind undoing part of what the others did. A start with
 elements turned inside out on purpose (a mirrored or scrambled body) must pass
 through itself to recover: the world marks it *tangled* (so it does a body the

@@ -103,8 +103,9 @@ vertex resting on a wall keep only their part along it (:func:`_along_walls`), a
 the world puts any vertex the other projections pushed through a half-plane back on
 it after each sweep (:func:`~gradelastic_env.sim.contact.clamp_half_planes`), so no
 vertex ends a sub-step inside a wall (before, one could end a step up to 0.3 voxels
-inside a floor). When every pass still projects (a hard impact), the floors have the
-last word and the walls after them (``advance._contacts``).
+inside a floor). When every pass still projects and the walls took vertices back
+from the last (a hard impact on a wall), the floors get one more pass before the
+manipulator and the walls (``advance._contacts``).
 
 What it does not do (measured on a ball 8): the sweeps stop at
 ``CONSTRAINT_PASSES``, so after a hard impact (10 voxels/s flat onto a floor, the
