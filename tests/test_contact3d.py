@@ -226,6 +226,45 @@ def test_faces_kernel_on_a_ball_keeps_momentum_and_holds(shape):
     assert dist.min() >= r * (1 - 1e-6)
 
 
+@pytest.mark.parametrize("shape", ["ball", "cylinder"])
+@pytest.mark.parametrize("friction", [0.0, 0.5])
+def test_a_vertex_whose_faces_look_away_is_put_out_of_the_manipulator(shape, friction):
+    """A surface slid round the manipulator: one triangle whose outward side looks away
+    from the centre (the faces ignore it), its vertex 0 deep inside. The vertex leaves
+    along the ray from the centre (the axis) to the surface, its approach removed; the
+    other vertices, outside, do not move; momentum changes by exactly -force dt."""
+    r = 0.3
+    centre = np.array([0.0, 0.0, 0.0])
+    # in the plane x = 0.1, outward normal (b - a) x (c - a) along +x: the centre behind it
+    x = np.array([[0.1, 0.05, 0.02], [0.1, 0.9, 0.0], [0.1, -0.5, 0.9]])
+    tri = np.array([[0, 1, 2]], dtype=np.int64)
+    normal = np.cross(x[1] - x[0], x[2] - x[0])
+    assert normal[0] > 0  # its outward side looks away from the centre
+    v = np.array([[-1.0, 0.3, -0.2], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    m = np.array([2.0, 1.0, 1.0])
+    before = x.copy()
+    force = np.zeros(3)
+    kernel = sphere_contact_faces if shape == "ball" else cylinder_contact_faces
+    n = kernel(x, v, 1 / m, tri, 1, np.zeros_like(tri), centre, np.zeros(3), r, friction,
+               DT, force)
+    assert n == 1
+    ray = before[0] - centre
+    if shape == "cylinder":
+        ray[2] = 0.0
+    ray /= np.linalg.norm(ray)
+    gap = x[0] - centre
+    if shape == "cylinder":
+        gap[2] = 0.0
+    assert np.linalg.norm(gap) == pytest.approx(r, rel=1e-12)
+    np.testing.assert_allclose(np.cross(x[0] - before[0], ray), 0.0, atol=1e-15)
+    assert np.array_equal(x[1:], before[1:]) and not v[1:].any()
+    assert v[0] @ ray == pytest.approx(0.0, abs=1e-15)  # no approach left
+    np.testing.assert_allclose(m @ v - np.array([-2.0, 0.6, -0.4]), -force * DT, atol=1e-14)
+    if friction == 0.0:  # the tangential velocity is kept
+        v0 = np.array([-1.0, 0.3, -0.2])
+        np.testing.assert_allclose(v[0], v0 - (v0 @ ray) * ray, atol=1e-15)
+
+
 @pytest.mark.parametrize("shape", ["ball"])
 def test_faces_kernel_equals_surface_kernel_when_only_the_surface_is_in_reach(shape):
     """A light touch reaches surface triangles only: the same bits as the surface kernel

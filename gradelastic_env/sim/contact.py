@@ -926,8 +926,10 @@ def sphere_contact_faces(
     the surface triangles and one of the vertices decide it and the interior faces are
     not looked at. Otherwise the faces whose box comes within the sphere's are gathered into the
     workspace ``near (len(faces), 3)`` (in their order, so the surface triangles come
-    first) and resolved by :func:`sphere_contact`'s sweeps over those few. Same
-    arguments and result as :func:`sphere_contact`."""
+    first) and resolved by :func:`sphere_contact`'s sweeps over those few; then any
+    vertex still inside the sphere is put on it (:func:`_vertex_sweep`). Same arguments
+    as :func:`sphere_contact`; returns the triangles in contact (largest per sweep)
+    plus the vertices put out."""
     _check_args(radius, friction, dt)
     qx = center[0]
     qy = center[1]
@@ -947,8 +949,10 @@ def sphere_contact_faces(
         force_out[2] = 0.0
         return 0
     m = _gather(x, faces, near, qx, qy, qz, rs, False)
-    return _triangle_sweep(x, v, inv_mass, near[:m], False, center, velocity, radius,
-                           friction, dt, force_out)
+    c = _triangle_sweep(x, v, inv_mass, near[:m], False, center, velocity, radius,
+                        friction, dt, force_out)
+    return c + _vertex_sweep(x, v, inv_mass, center, velocity, radius, friction, dt, False,
+                             force_out)
 
 
 @njit(cache=True)
@@ -1002,7 +1006,8 @@ def cylinder_contact_faces(
     horizontal box comes within the cylinder's go into ``near`` and are resolved. A
     cylinder's axis inside the body pierces a surface triangle, which is then within
     reach, so no separate inside test is needed (a vertex inside the cylinder, in a
-    folded body, also counts). Same arguments and result."""
+    folded body, also counts); then any vertex still inside it is put on it
+    (:func:`_vertex_sweep`). Same arguments and result."""
     _check_args(radius, friction, dt)
     qx = center[0]
     qy = center[1]
@@ -1034,8 +1039,52 @@ def cylinder_contact_faces(
         force_out[2] = 0.0
         return 0
     m = _gather(x, faces, near, qx, qy, center[2], rs, True)
-    return _triangle_sweep(x, v, inv_mass, near[:m], True, center, velocity, radius,
-                           friction, dt, force_out)
+    c = _triangle_sweep(x, v, inv_mass, near[:m], True, center, velocity, radius,
+                        friction, dt, force_out)
+    return c + _vertex_sweep(x, v, inv_mass, center, velocity, radius, friction, dt, True,
+                             force_out)
+
+
+@njit(cache=True)
+def _vertex_sweep(x, v, inv_mass, center, velocity, radius, friction, dt, horizontal,
+                  force_out):
+    """Put any vertex the face sweeps left inside the sphere (the cylinder, with
+    ``horizontal``) on its surface, along the ray from the centre (the axis): as a
+    contact of that vertex alone (:func:`_resolve`), its approach removed and friction
+    applied; the impulses are added to ``force_out``. Returns how many were moved.
+
+    The faces meet the manipulator from their outward side only, so a vertex can be
+    left inside it when the surface layer has slid round it with its triangles facing
+    away, as a body thrown at 1,000 voxels/s at a still sphere does (one vertex 0.8% of
+    the radius inside it after the first step). Whichever side the vertex's faces look
+    to, the manipulator is solid: the nearest way out is radial. After a face sweep
+    every vertex of a face it resolved is on or outside the surface, so in contact
+    from the outward side this moves nothing."""
+    qx = center[0]
+    qy = center[1]
+    qz = center[2]
+    tol = DEPTH_TOLERANCE * radius
+    vtol = tol / dt
+    moved = 0
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - qx
+        dy = x[i, 1] - qy
+        dz = 0.0 if horizontal else x[i, 2] - qz
+        dist2 = dx * dx + dy * dy + dz * dz
+        if not dist2 < (radius - tol) * (radius - tol):
+            continue
+        dist = math.sqrt(dist2)
+        if not dist > _DEGENERATE * radius:
+            continue  # at the centre (the axis): no way out to prefer
+        ok, jx, jy, jz = _resolve(x, v, inv_mass, 2, i, i, i, 1.0, 0.0, 0.0, dx / dist,
+                                  dy / dist, dz / dist, radius - dist, tol, vtol, velocity,
+                                  friction)
+        if ok:
+            moved += 1
+            force_out[0] -= jx / dt
+            force_out[1] -= jy / dt
+            force_out[2] -= jz / dt
+    return moved
 
 
 @njit(cache=True)
