@@ -47,7 +47,9 @@ Algorithm (per call; position-based, like the projection step of PBD):
    on their *outward* side are considered: a centre behind the element (inside
    the body) is ignored, so a manipulator cannot pull a vertex through from
    inside, and a centre that got inside the body produces no force at all rather
-   than a huge one. The element is *in contact* when it penetrates
+   than a huge one (in 3D, a vertex still inside the sphere or cylinder after the
+   sweeps, its faces looking away, is then put out along the ray from the centre:
+   :func:`_vertex_sweep`). The element is *in contact* when it penetrates
    (``depth = radius - |p - c| > tol``) or when it touches (within ``tol`` of
    ``radius``) and its contact point approaches the centre faster than
    ``tol / dt`` (it would penetrate by more than ``tol`` in the next sub-step);
