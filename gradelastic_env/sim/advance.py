@@ -57,8 +57,7 @@ from . import elastic as _elastic_module
 from . import self_contact as _self_contact_module
 from . import self_contact_3d as _self_contact_3d_module
 from . import tangled as _tangled_module
-from .contact import (circle_contact_sides, clamp_half_planes, cylinder_contact_faces,
-                      sphere_contact_faces)
+from .contact import circle_contact_sides, clamp_half_planes, cylinder_contact_faces, sphere_contact_faces
 from .elastic import (
     element_energy_range,
     element_range_2d,

@@ -110,8 +110,9 @@ manipulator and the walls (``advance._contacts``).
 What it does not do (measured on a ball 8): the sweeps stop at
 ``CONSTRAINT_PASSES``, so after a hard impact (10 voxels/s flat onto a floor, the
 ball flattened to a sixth of its height) the worst fan tetrahedron keeps 0.055 of its
-rest volume, about half its floor (none inside out: -0.6 without); two parts closing faster than about 14 voxels/s (7 each) can
-still pass the thickness between sub-steps despite the world's travel bound; and a
+rest volume, about half its floor (none inside out: -0.6 without); two parts closing
+faster than about 14 voxels/s (7 each) can still pass the thickness between sub-steps
+despite the world's travel bound; and a
 kinematic manipulator that presses the body far into a floor fights the floors, so
 the sub-steps and the cost of a control step grow many times.
 
