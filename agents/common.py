@@ -26,16 +26,21 @@ def require_training(purpose: str) -> None:
         require(module, purpose)
 
 
-def make_env(env_id: str, render_mode: str | None = None, wrappers=(), **env_kwargs):
+def make_env(env_id: str, render_mode: str | None = None, wrappers=(), observation=(),
+             **env_kwargs):
     """``gymnasium.make`` after registering the package's ids (works in subprocesses),
-    then the named agent-side wrappers."""
+    then the named agent-side wrappers, then the ``observation`` callables (a config's
+    :func:`agents.config.observation_wrappers` single forms, e.g. the pixel wrapper)."""
     import gymnasium as gym
 
     import gradelastic_env  # noqa: F401
 
     from .wrappers import apply_wrappers
 
-    return apply_wrappers(gym.make(env_id, render_mode=render_mode, **env_kwargs), wrappers)
+    env = apply_wrappers(gym.make(env_id, render_mode=render_mode, **env_kwargs), wrappers)
+    for wrap in observation:
+        env = wrap(env)
+    return env
 
 
 def env_short_name(env_id: str) -> str:

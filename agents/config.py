@@ -27,6 +27,7 @@ __all__ = [
     "BACKENDS",
     "ALGORITHMS",
     "VEC_ENVS",
+    "OBSERVATIONS",
     "SCHEDULES",
     "ACTIVATIONS",
     "load_config",
@@ -49,6 +50,10 @@ RUN_KEYS: dict[str, tuple[Any, str]] = {
     "algo": ("ppo", "algorithm: one of ALGORITHMS"),
     "env_kwargs": ({}, "keywords of gymnasium.make (scene parameters, element_budget)"),
     "wrappers": ([], "agent-side wrappers by name (agents.wrappers.WRAPPERS)"),
+    "observation": ("state", "what the policy sees: one of OBSERVATIONS (pixels: "
+                             "agents.wrappers.Pixels, stacked pictures for a CnnPolicy)"),
+    "pixels": ({}, "options of observation: pixels (agents.wrappers.PIXEL_DEFAULTS: size, "
+                   "stack, frame, view)"),
     "target_step_ms": (None, "target env step time [ms]; turned into an element budget"),
     "n_envs": (1, "parallel environments"),
     "vec_env": ("native", "native (the env's vector batch through the SB3 adapter), "
@@ -74,6 +79,9 @@ BACKENDS = ("sb3", "rllib")
 # none) under gradelastic_env.envs.sb3.SB3VecEnv, the wrappers' vector forms, VecMonitor;
 # DummyVecEnv / SubprocVecEnv: SB3's own over single envs, each with Monitor.
 VEC_ENVS = ("native", "DummyVecEnv", "SubprocVecEnv")
+# state: the env's observation (through ``wrappers``); pixels: agents.wrappers.Pixels
+# (its vector form PixelsVector under vec_env native), the last frames as a uint8 image.
+OBSERVATIONS = ("state", "pixels")
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
 
 # Constructor arguments the training script sets itself, or that need Python
@@ -325,6 +333,7 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError(f"vec_env must be one of {', '.join(VEC_ENVS)}, got {cfg['vec_env']!r}")
 
     check_normalize(cfg, NORMALIZE_KEYS)
+    check_observation(cfg)
 
     if not isinstance(cfg["policy"], str) or cfg["policy"] not in algo_cls.policy_aliases:
         raise ConfigError(
@@ -352,13 +361,69 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
             f"policy_kwargs.activation_fn must be one of {', '.join(ACTIVATIONS)}, "
             f"got {pk['activation_fn']!r}"
         )
-    for key in ("features_extractor_class", "optimizer_class", "net_arch_class"):
+    from .cnn import FEATURE_EXTRACTORS
+
+    extractor = pk.get("features_extractor_class")
+    if extractor is not None and extractor not in FEATURE_EXTRACTORS:
+        raise ConfigError(
+            f"policy_kwargs.features_extractor_class must be one of "
+            f"{', '.join(FEATURE_EXTRACTORS)} (agents.cnn), got {extractor!r}"
+        )
+    for key in ("optimizer_class", "net_arch_class"):
         if key in pk:
             raise ConfigError(f"policy_kwargs.{key} names a Python class; it cannot be set from YAML")
     for key in _SCHEDULED_ARGS:
         if key in cfg and cfg[key] is not None:
             parse_schedule(key, cfg[key])
     return cfg
+
+
+def check_observation(cfg: dict[str, Any]) -> None:
+    """``observation`` and ``pixels`` (``cfg`` filled with defaults; ``pixels`` gets its
+    defaults filled in place when ``observation`` is ``pixels``)."""
+    from .wrappers import PIXEL_DEFAULTS, PIXEL_ENVS, pixel_wrappers
+
+    obs = cfg["observation"]
+    if obs not in OBSERVATIONS:
+        raise ConfigError(f"observation must be one of {', '.join(OBSERVATIONS)}, got {obs!r}")
+    pixels = cfg["pixels"]
+    if pixels is None:
+        pixels = cfg["pixels"] = {}
+    if not isinstance(pixels, dict):
+        raise ConfigError(f"pixels must be a mapping of {', '.join(PIXEL_DEFAULTS)}, got {pixels!r}")
+    if obs != "pixels":
+        if pixels:
+            raise ConfigError(f"pixels options are for observation: pixels (got observation: "
+                              f"{obs}, pixels: {pixels!r})")
+        return
+    try:
+        pixel_wrappers(pixels)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    cfg["pixels"] = {**PIXEL_DEFAULTS, **pixels}
+    if cfg["env"] not in PIXEL_ENVS:
+        raise ConfigError(f"observation: pixels draws {', '.join(PIXEL_ENVS)}'s scene; "
+                          f"env must be one of {', '.join(PIXEL_ENVS)}, got {cfg['env']!r}")
+    if cfg["wrappers"]:
+        raise ConfigError("observation: pixels draws the env's own observation (frame: goal "
+                          "turns the picture and the action itself); wrappers must be [], "
+                          f"got {cfg['wrappers']!r}")
+    norm = cfg["normalize"]
+    if norm is True or (isinstance(norm, dict) and norm.get("norm_obs", True)):
+        raise ConfigError("observation: pixels needs normalize.norm_obs: false (the policy "
+                          "scales the uint8 frames by 1/255 itself), e.g. normalize: "
+                          f"{{norm_obs: false, norm_reward: true}}; got normalize: {norm!r}")
+
+
+def observation_wrappers(cfg: dict[str, Any]):
+    """``(single, vector)`` lists of the callables that give a validated config's
+    ``observation`` (none for ``state``), applied after its ``wrappers``."""
+    if cfg.get("observation", "state") != "pixels":
+        return [], []
+    from .wrappers import pixel_wrappers
+
+    single, vector = pixel_wrappers(cfg.get("pixels"))
+    return [single], [vector]
 
 
 def algorithm_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -379,4 +444,8 @@ def policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
     pk = dict(cfg["policy_kwargs"])
     if "activation_fn" in pk:
         pk["activation_fn"] = _activations()[pk["activation_fn"]]
+    if "features_extractor_class" in pk:
+        from .cnn import features_extractor
+
+        pk["features_extractor_class"] = features_extractor(pk["features_extractor_class"])
     return pk

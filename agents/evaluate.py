@@ -155,6 +155,7 @@ def _write_video(frames, path: Path, fps: int) -> Path:
 def evaluate_run(run_dir, episodes=20, policy="trained", deterministic=False, video=False,
                  video_episodes=3, model="final", seed=1_000_000, per_episode=False, log=print):
     from .common import make_env
+    from .config import observation_wrappers
 
     run_dir = Path(run_dir)
     cfg_path = run_dir / "config.yaml"
@@ -162,7 +163,8 @@ def evaluate_run(run_dir, episodes=20, policy="trained", deterministic=False, vi
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
     cfg = yaml.safe_load(cfg_path.read_text())
     env = make_env(cfg["env"], render_mode="rgb_array" if video else None,
-                   wrappers=cfg.get("wrappers") or (), **cfg["env_kwargs"])
+                   wrappers=cfg.get("wrappers") or (), observation=observation_wrappers(cfg)[0],
+                   **cfg["env_kwargs"])
     act = _Policy(policy, run_dir, cfg, env, model, deterministic, seed)
     rows, frames = [], []
     for i in range(episodes):

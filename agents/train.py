@@ -97,10 +97,11 @@ def _make_native(cfg, n_envs, seed, monitor_dir=None, log=None):
 
     from gradelastic_env.envs.sb3 import make_sb3_vec_env
 
+    from .config import observation_wrappers
     from .wrappers import VECTOR_WRAPPERS
 
-    venv = make_sb3_vec_env(cfg["env"], n_envs, seed=seed,
-                            vector_wrappers=[VECTOR_WRAPPERS[w] for w in cfg["wrappers"]],
+    wrappers = [VECTOR_WRAPPERS[w] for w in cfg["wrappers"]] + observation_wrappers(cfg)[1]
+    venv = make_sb3_vec_env(cfg["env"], n_envs, seed=seed, vector_wrappers=wrappers,
                             **cfg["env_kwargs"])
     if log is not None:
         if venv.vectorization_mode == "vector_entry_point":
@@ -121,13 +122,15 @@ def _make_vec(cfg, n_envs, seed, monitor_dir=None, training=True, log=None):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     from .common import make_env
+    from .config import observation_wrappers
 
     if cfg["vec_env"] == "native":
         venv = _make_native(cfg, n_envs, seed, monitor_dir, log)
     else:
         vec_cls = SubprocVecEnv if (cfg["vec_env"] == "SubprocVecEnv" and n_envs > 1) else DummyVecEnv
         venv = make_vec_env(
-            functools.partial(make_env, cfg["env"], wrappers=tuple(cfg["wrappers"])),
+            functools.partial(make_env, cfg["env"], wrappers=tuple(cfg["wrappers"]),
+                              observation=tuple(observation_wrappers(cfg)[0])),
             n_envs=n_envs,
             seed=seed,
             env_kwargs=cfg["env_kwargs"],
@@ -183,6 +186,13 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
         ))
     if cfg["eval_freq"] > 0:
         eval_env = _make_vec(cfg, 1, cfg["seed"] + 10_000, monitor_dir=None, training=False)
+        if cfg.get("observation") == "pixels":
+            # the model puts image observations channels first (VecTransposeImage over the
+            # training env); the eval env needs the same layers for the callback's sync
+            # of the normalisation statistics and for the policy's input
+            from stable_baselines3.common.vec_env import VecTransposeImage
+
+            eval_env = VecTransposeImage(eval_env)
         callbacks.append(EvalCallback(
             eval_env,
             n_eval_episodes=cfg["eval_episodes"],

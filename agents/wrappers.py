@@ -47,7 +47,8 @@ __all__ = ["GoalFrame", "GoalFrame3D", "ShapeFrame", "ShapePress", "GoalFrameVec
            "GoalFrame3DVector", "ShapeFrameVector", "ShapePressVector", "GoalFrameTransform",
            "GoalFrame3DTransform", "ShapeFrameTransform", "ShapePressTransform",
            "ShapePressScript", "WRAPPERS", "VECTOR_WRAPPERS", "apply_wrappers",
-           "apply_vector_wrappers"]
+           "apply_vector_wrappers", "Pixels", "PixelsVector", "PixelTransform",
+           "check_pixel_options", "pixel_wrappers", "PIXEL_DEFAULTS", "PIXEL_FRAMES", "PIXEL_ENVS"]
 
 
 def _rotate(cos, sin, v):
@@ -637,3 +638,277 @@ def apply_vector_wrappers(venv, names):
     for name in names or ():
         venv = VECTOR_WRAPPERS[name](venv)
     return venv
+
+
+# ---------------------------------------------------------------------------------
+# pixels: the scene as small stacked pictures (observation: pixels in a config)
+# ---------------------------------------------------------------------------------
+
+PIXEL_FRAMES = ("goal", "world")
+PIXEL_COLORS = ("gray", "rgb")
+PIXEL_ENVS = ("GradElastic/Push-v0",)
+PIXEL_DEFAULTS = {"size": 64, "stack": 4, "frame": "goal", "view": 1.0, "color": "gray"}
+# color gray: one channel a frame, the sum of these intensities of what covers a pixel
+# (every overlap a distinct value: the body over the goal reads 168, the circle
+# outside the walls 104); rgb: three, one thing per channel (outside the walls at
+# half the goal's blue)
+GRAY_LEVELS = {"body": 128, "circle": 80, "goal": 40, "walls": 24}
+# Each picture is drawn this many times larger, then box-filtered down: an edge that
+# moves by less than a pixel (the circle's largest move in a step is 0.8 pixel at
+# 64 x 64 in the world frame) still changes the frame, so stacked frames show speed.
+PIXEL_SUPERSAMPLE = 2
+
+
+def check_pixel_options(size=64, stack=4, frame="goal", view=1.0, color="gray") -> dict:
+    """The pixel wrapper's options, checked: ``ValueError`` naming the option and its
+    allowed values for a bad one."""
+    def integer(value):
+        return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+    if not integer(size) or not 16 <= size <= 256:
+        raise ValueError(f"pixels size must be an integer in 16..256 (pixels per side), "
+                         f"got {size!r}")
+    if not integer(stack) or not 1 <= stack <= 16:
+        raise ValueError(f"pixels stack must be an integer in 1..16 (frames stacked), got {stack!r}")
+    if frame not in PIXEL_FRAMES:
+        raise ValueError(f"pixels frame must be one of {', '.join(PIXEL_FRAMES)}, got {frame!r}")
+    if color not in PIXEL_COLORS:
+        raise ValueError(f"pixels color must be one of {', '.join(PIXEL_COLORS)}, got {color!r}")
+    if (isinstance(view, bool) or not isinstance(view, (int, float, np.floating))
+            or not np.isfinite(view) or not 0.25 <= view <= 4.0):
+        raise ValueError(f"pixels view must be a number in [0.25, 4] (half the picture's side "
+                         f"in arena units), got {view!r}")
+    return {"size": int(size), "stack": int(stack), "frame": frame, "view": float(view),
+            "color": color}
+
+
+def _signed_area(p: np.ndarray) -> float:
+    """Twice the signed area of the closed polygon ``p (K, 2)``: > 0 counter-clockwise."""
+    return float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+
+
+class PixelTransform(_FrameTransform):
+    """The ``Pixels`` transform (see :class:`Pixels`), batch-first: Push-v0's raw
+    observations drawn as pictures, the last ``stack`` of each copy stacked."""
+
+    def __init__(self, raw_space: spaces.Box, num_envs: int, loop_sizes=None, size=64, stack=4,
+                 frame="goal", view=1.0, color="gray"):
+        super().__init__(raw_space, num_envs)
+        opts = check_pixel_options(size, stack, frame, view, color)
+        self.size, self.stack, self.frame, self.view = (opts[k] for k in ("size", "stack", "frame",
+                                                                          "view"))
+        self.channels = 1 if opts["color"] == "gray" else 3  # a frame's
+        n = raw_space.shape[0] if len(raw_space.shape) == 1 else -1
+        # the surface loops' sizes (the scene's mesh), or one loop of all the vertices
+        sizes = [(n - 10) // 2] if loop_sizes is None else [int(k) for k in loop_sizes]
+        s = sum(sizes)  # surface vertices
+        if n != 2 * s + 10 or min(sizes) < 3:
+            raise ValueError(f"the pixel wrapper draws GradElastic/Push-v0's observation "
+                             f"(2 S + 10 numbers for S surface vertices, here S = {s}); got an "
+                             f"observation of shape {raw_space.shape}")
+        self._loops = np.split(np.arange(s), np.cumsum(sizes)[:-1])
+        self._s = s
+        depth = self.channels * self.stack
+        self.observation_space = spaces.Box(0, 255, shape=(self.size, self.size, depth),
+                                            dtype=np.uint8)
+        self._frames = np.zeros((num_envs, self.size, self.size, depth), dtype=np.uint8)
+        self._fresh = np.ones(num_envs, dtype=bool)  # the next frame fills the whole stack
+        self._cos = np.ones(num_envs)
+        self._sin = np.zeros(num_envs)
+
+    @classmethod
+    def for_env(cls, raw_space, num_envs, scene, **options):
+        return cls(raw_space, num_envs, [len(loop) for loop in scene.mesh.surface_loops()],
+                   **options)
+
+    def _split(self, obs):
+        s = self._s
+        surface = obs[:, :2 * s].reshape(len(obs), s, 2).astype(np.float64)
+        m, c, g = (obs[:, 2 * s + k: 2 * s + k + 2].astype(np.float64) for k in (0, 4, 8))
+        return surface, m, c, g
+
+    def draw(self, obs: np.ndarray) -> np.ndarray:
+        """One picture per raw observation row, ``(B, size, size, channels) uint8``: the
+        body (filled), the circle, the goal (its success disk) and what lies outside
+        the arena's walls, as :data:`GRAY_LEVELS` (gray) or one per channel (rgb: red
+        the body, green the circle, blue the goal, half blue the walls). Rows' frames:
+        world (the arena, +x right, +y up) or goal (centred on the body's centre of
+        mass, +x towards the goal); ``view`` arena units from the centre to each side."""
+        from PIL import Image, ImageChops, ImageDraw
+
+        obs = np.asarray(obs)
+        surface, m, c, g = self._split(obs)
+        n = len(obs)
+        if self.frame == "goal":
+            d = g - c
+            dist = np.hypot(d[:, 0], d[:, 1])
+            far = dist > 1e-9
+            safe = np.where(far, dist, 1.0)
+            cos, sin = np.where(far, d[:, 0] / safe, 1.0), np.where(far, d[:, 1] / safe, 0.0)
+            origin = c
+        else:
+            cos, sin, origin = np.ones(n), np.zeros(n), np.zeros((n, 2))
+        self._last_cos, self._last_sin = cos, sin
+        big = self.size * PIXEL_SUPERSAMPLE
+        scale = big / (2.0 * self.view)
+        corners = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])  # the walls
+        out = np.empty((n, self.size, self.size, self.channels), dtype=np.uint8)
+        gray = self.channels == 1
+
+        def pix(p, b):  # arena units, world frame -> picture pixels (y down) of row b
+            q = _rotate(cos[b:b + 1], sin[b:b + 1], (np.atleast_2d(p) - origin[b])[None])[0]
+            return np.stack([big / 2 + scale * q[:, 0], big / 2 - scale * q[:, 1]], axis=1)
+
+        def disk(draw, centre, r, fill=255):
+            x, y = centre
+            draw.ellipse([x - r, y - r, x + r, y + r], fill=fill)
+
+        radius = self.circle_radius * scale
+        tolerance = self.goal_radius * scale
+        ss = PIXEL_SUPERSAMPLE
+        # gray: two layers that add up (the body and the circle never overlap, nor the
+        # goal's disk and the walls: the goal is drawn clear of them); rgb: three channels
+        if gray:
+            levels = (GRAY_LEVELS["body"], GRAY_LEVELS["circle"], GRAY_LEVELS["goal"],
+                      GRAY_LEVELS["walls"])
+        else:
+            levels = (255, 255, 255, 128)
+        for b in range(n):
+            layers = [Image.new("L", (big, big), 0) for _ in range(2 if gray else 3)]
+            things, marks = ImageDraw.Draw(layers[0]), ImageDraw.Draw(layers[-1])
+            for loop in self._loops:  # outer loops (counter-clockwise) filled, then holes cut
+                p = surface[b, loop]
+                if _signed_area(p) > 0:
+                    things.polygon(pix(p, b).ravel().tolist(), fill=levels[0])
+            for loop in self._loops:
+                p = surface[b, loop]
+                if _signed_area(p) <= 0:
+                    things.polygon(pix(p, b).ravel().tolist(), fill=0)
+            disk(things if gray else ImageDraw.Draw(layers[1]), pix(m[b], b)[0], radius, levels[1])
+            marks.rectangle([0, 0, big, big], fill=levels[3])
+            marks.polygon(pix(corners, b).ravel().tolist(), fill=0)
+            disk(marks, pix(g[b], b)[0], tolerance, levels[2])
+            if ss > 1:  # box filter: each pixel the mean of its ss x ss sub-pixels
+                layers = [im.reduce(ss) for im in layers]
+            if gray:
+                out[b, :, :, 0] = np.asarray(ImageChops.add(*layers))
+            else:
+                out[b] = np.asarray(Image.merge("RGB", layers))
+        return out
+
+    # the circle's and the goal disk's radii in arena units (set from the scene)
+    circle_radius = 0.06
+    goal_radius = 0.1
+
+    def start(self, obs, rows=None):
+        self._fresh[self._rows(rows)] = True
+
+    def stacked(self, rows=None) -> np.ndarray:
+        return self._frames[self._rows(rows)].copy()
+
+    def observe(self, obs, rows=None):
+        rows = self._rows(rows)
+        frames = self.draw(obs)
+        self._cos[rows], self._sin[rows] = self._last_cos, self._last_sin
+        fresh = self._fresh[rows]
+        stack = self._frames[rows]
+        # oldest first: frame j of the stack in channels c j .. c j + c - 1 (c a frame's
+        # channels), the newest last
+        k = self.channels
+        stack = np.where(fresh[:, None, None, None], np.tile(frames, (1, 1, 1, self.stack)),
+                         np.concatenate([stack[..., k:], frames], axis=-1))
+        self._frames[rows] = stack
+        self._fresh[rows] = False
+        return stack.copy()
+
+    def act(self, actions):
+        a = self._actions(actions)
+        if self.frame == "world":
+            return a.astype(np.float32)
+        return _unrotate(self._cos, self._sin, a).astype(np.float32)
+
+
+def _pixel_transform(space, num_envs, scene, options):
+    transform = PixelTransform.for_env(space, num_envs, scene, **options)
+    half = scene.config["arena_half_size"]
+    transform.circle_radius = scene.config["manipulator_radius"] / half
+    transform.goal_radius = scene.config["goal_tolerance"] / half
+    return transform
+
+
+class Pixels(_SingleFrame):
+    """Push-v0 seen as pictures: the last ``stack`` frames of ``size x size`` pixels.
+
+    Each step the wrapper draws the env's observation (the body's outline, the
+    circle, the goal; the arena's walls) into an RGB picture with one thing per
+    channel: red the body (filled), green the circle, blue the goal's success disk
+    (``goal_tolerance``) and, at half intensity, everything outside the walls.
+    Observation: ``Box(0, 255, (size, size, 3 stack), uint8)``, the frames stacked
+    along the channels oldest first (channels ``3k .. 3k+2`` are frame ``k``; the
+    newest is last); ``reset`` fills the whole stack with the first frame (the body
+    and circle start at rest). SB3's ``CnnPolicy`` takes it as an image
+    (channels last: SB3 transposes it) and scales it by 1/255.
+
+    ``frame="goal"`` (default) draws the picture in :class:`GoalFrame`'s frame: centred
+    on the body's centre of mass, the goal straight to the right, and the policy's
+    action is rotated back into the world as there; ``frame="world"`` draws the
+    arena as it is (``view=1`` shows exactly the arena) and passes the action
+    through. ``view`` is half the picture's side in arena units (1: 64 pixels span
+    two arena units, the body's 0.4 m is 13 pixels across). Pictures are drawn at
+    twice the size and box-filtered down, so motion below a pixel still shows.
+
+    The picture is drawn from the observation (Pillow, about 0.2 ms a frame), not
+    from ``render()``: the same function of the same numbers in the single and vector
+    forms, and a vector env that resets a finished copy in the step that ends it
+    (``SAME_STEP``) still has the episode's last picture (from ``final_obs``) for SB3's
+    bootstrap. Options out of range raise ``ValueError`` naming the option and the
+    allowed values (:func:`check_pixel_options`).
+    """
+
+    def __init__(self, env, size=64, stack=4, frame="goal", view=1.0, color="gray"):
+        gym.Wrapper.__init__(self, env)
+        options = check_pixel_options(size, stack, frame, view, color)
+        self._frame = _pixel_transform(env.observation_space, 1, env.unwrapped, options)
+        self.observation_space = self._frame.observation_space
+
+
+class PixelsVector(_VectorFrame):
+    """:class:`Pixels` over every copy of a vector env (the same transform)."""
+
+    def __init__(self, env, size=64, stack=4, frame="goal", view=1.0, color="gray"):
+        VectorWrapper.__init__(self, env)
+        options = check_pixel_options(size, stack, frame, view, color)
+        self._frame = _pixel_transform(env.single_observation_space, env.num_envs,
+                                       _vector_scene(env), options)
+        self.single_observation_space = self._frame.observation_space
+        self.observation_space = batch_space(self.single_observation_space, env.num_envs)
+        self._mode = AutoresetMode(env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP))
+        self._autoreset = np.zeros(env.num_envs, dtype=bool)
+
+    def reset(self, *, seed=None, options=None):
+        mask = None if options is None else options.get("reset_mask")
+        if mask is None:
+            return super().reset(seed=seed, options=options)
+        # only the reset copies get a new frame: the others keep their stacks as they are
+        rows = np.flatnonzero(mask)
+        obs, info = self.env.reset(seed=seed, options=options)
+        obs = np.asarray(obs)
+        self._frame.start(obs[rows], rows)
+        self._autoreset[rows] = False
+        out = self._frame.stacked()
+        out[rows] = self._frame.observe(obs[rows], rows)
+        return out, info
+
+
+def pixel_wrappers(options: dict | None):
+    """``(single, vector)``: the callables that put the pixel observation with
+    ``options`` (:data:`PIXEL_DEFAULTS` keys) on an env and on a vector env."""
+    import functools
+
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(PIXEL_DEFAULTS))
+    if unknown:
+        raise ValueError(f"unknown pixels option(s) {', '.join(map(repr, unknown))}; "
+                         f"allowed: {', '.join(PIXEL_DEFAULTS)}")
+    opts = check_pixel_options(**{**PIXEL_DEFAULTS, **options})
+    return functools.partial(Pixels, **opts), functools.partial(PixelsVector, **opts)
