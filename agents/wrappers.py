@@ -23,6 +23,9 @@ action is read, never the environment's dynamics, reward or success test.
   ellipse, a squeeze) is "press this side, then that one", not a half-turn of
   velocity commands the policy has to discover; ``ShapePressScript`` is the
   reference rule in this action space.
+- ``Pixels`` (Push, a config's ``observation: pixels``, not a ``wrappers`` name): the
+  scene drawn as small pictures, the last few stacked, for a CNN policy; in the
+  body-to-goal frame (action rotated as ``goal_frame`` does) or the world's.
 
 Each comes in two forms sharing one batch-first transform
 (:class:`GoalFrameTransform`, :class:`ShapeFrameTransform`: observations of
@@ -48,7 +51,8 @@ __all__ = ["GoalFrame", "GoalFrame3D", "ShapeFrame", "ShapePress", "GoalFrameVec
            "GoalFrame3DTransform", "ShapeFrameTransform", "ShapePressTransform",
            "ShapePressScript", "WRAPPERS", "VECTOR_WRAPPERS", "apply_wrappers",
            "apply_vector_wrappers", "Pixels", "PixelsVector", "PixelTransform",
-           "check_pixel_options", "pixel_wrappers", "PIXEL_DEFAULTS", "PIXEL_FRAMES", "PIXEL_ENVS"]
+           "check_pixel_options", "pixel_wrappers", "PIXEL_DEFAULTS", "PIXEL_FRAMES", "PIXEL_ENVS",
+           "PIXEL_COLORS", "GRAY_LEVELS"]
 
 
 def _rotate(cos, sin, v):
@@ -840,14 +844,17 @@ class Pixels(_SingleFrame):
     """Push-v0 seen as pictures: the last ``stack`` frames of ``size x size`` pixels.
 
     Each step the wrapper draws the env's observation (the body's outline, the
-    circle, the goal; the arena's walls) into an RGB picture with one thing per
-    channel: red the body (filled), green the circle, blue the goal's success disk
-    (``goal_tolerance``) and, at half intensity, everything outside the walls.
-    Observation: ``Box(0, 255, (size, size, 3 stack), uint8)``, the frames stacked
-    along the channels oldest first (channels ``3k .. 3k+2`` are frame ``k``; the
-    newest is last); ``reset`` fills the whole stack with the first frame (the body
-    and circle start at rest). SB3's ``CnnPolicy`` takes it as an image
-    (channels last: SB3 transposes it) and scales it by 1/255.
+    circle, the goal's success disk of ``goal_tolerance``, the arena's walls) into a
+    picture. ``color="gray"`` (default): one channel, each pixel the sum of
+    :data:`GRAY_LEVELS` of what covers it (body 128, circle 80, goal 40, outside the
+    walls 24; every overlap reads a distinct value). ``color="rgb"``: three, red the
+    body, green the circle, blue the goal and, at half intensity, outside the walls.
+    Observation: ``Box(0, 255, (size, size, c stack), uint8)`` with ``c`` 1 (gray) or
+    3 (rgb), the frames stacked along the channels oldest first (channels
+    ``c k .. c k + c - 1`` are frame ``k``, the newest last); ``reset`` fills the whole
+    stack with the first frame (the body and circle start at rest). SB3's
+    ``CnnPolicy`` takes it as an image (channels last: SB3 transposes it) and scales
+    it by 1/255.
 
     ``frame="goal"`` (default) draws the picture in :class:`GoalFrame`'s frame: centred
     on the body's centre of mass, the goal straight to the right, and the policy's
@@ -857,7 +864,8 @@ class Pixels(_SingleFrame):
     two arena units, the body's 0.4 m is 13 pixels across). Pictures are drawn at
     twice the size and box-filtered down, so motion below a pixel still shows.
 
-    The picture is drawn from the observation (Pillow, about 0.2 ms a frame), not
+    The picture is drawn from the observation (Pillow, about 0.3 ms a frame on an
+    idle core: ``python -m agents.bench_pixels``), not
     from ``render()``: the same function of the same numbers in the single and vector
     forms, and a vector env that resets a finished copy in the step that ends it
     (``SAME_STEP``) still has the episode's last picture (from ``final_obs``) for SB3's

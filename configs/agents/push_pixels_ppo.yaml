@@ -1,14 +1,15 @@
 # PPO on GradElastic/Push-v0 from pictures: observation: pixels (agents.wrappers.Pixels)
-# draws the scene at 64 x 64 (red the body, green the circle, blue the goal and the
-# walls), the last 4 frames stacked along the channels (12 channels; velocities
-# only show as motion between frames). frame: goal draws it in goal_frame's frame
-# (centred on the body, the goal straight to the right) and rotates the action
-# back, as goal_frame does for the state observation; frame: world draws the arena
-# as it is. The CNN is agents.cnn's small_cnn (4x4/4 and 3x3/2 convolutions, 128
-# features): SB3's NatureCNN costs 2.5x as much a sample on this CPU. The scene,
-# batch and learning rate are push_ppo.yaml's; fewer epochs per rollout, since the
-# learner (a CNN now) is the cost. See the README's "Pixels" section for the
-# measured run.
+# draws the scene at 64 x 64 in gray (each pixel the sum of the levels of what covers
+# it: body 128, circle 80, goal 40, outside the walls 24), the last 4 frames stacked
+# along the channels (velocities only show as motion between frames). frame: goal
+# draws it in goal_frame's frame (centred on the body, the goal straight to the
+# right) and rotates the action back, as goal_frame does for the state observation;
+# frame: world draws the arena as it is; color: rgb gives each thing a channel (3
+# channels a frame, about 1.7x the CNN's cost). The CNN is agents.cnn's small_cnn
+# (4x4 stride 4 and 3x3 stride 2 convolutions, 128 features): SB3's NatureCNN costs
+# about 2x as much a sample (python -m agents.bench_pixels). The scene, batch and
+# learning rate are push_ppo.yaml's; 4 epochs a rollout instead of 10, since the
+# learner (a CNN now) is the cost. The README's "Pixels" section has the measured run.
 env: GradElastic/Push-v0
 algo: ppo
 env_kwargs:
