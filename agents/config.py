@@ -53,7 +53,7 @@ RUN_KEYS: dict[str, tuple[Any, str]] = {
     "observation": ("state", "what the policy sees: one of OBSERVATIONS (pixels: "
                              "agents.wrappers.Pixels, stacked pictures for a CnnPolicy)"),
     "pixels": ({}, "options of observation: pixels (agents.wrappers.PIXEL_DEFAULTS: size, "
-                   "stack, frame, view)"),
+                   "stack, frame, view, color)"),
     "target_step_ms": (None, "target env step time [ms]; turned into an element budget"),
     "n_envs": (1, "parallel environments"),
     "vec_env": ("native", "native (the env's vector batch through the SB3 adapter), "
