@@ -17,7 +17,8 @@ statistics go back to the env runners. The run folder holds, as for SB3:
   from the Learner, ``eval/*``); also ``progress.csv``, one row per iteration;
 - ``model/`` (the final Algorithm checkpoint), ``checkpoints/model_<N>_steps/``
   every ``checkpoint_freq`` steps, ``best/best_model/`` (the best evaluation's) and
-  ``eval/evaluations.npz`` (the EvalCallback's arrays): every ``eval_freq`` steps,
+  ``eval/evaluations.npz`` (the EvalCallback's arrays, and ``wall_clock``: when each
+  evaluation started, in Unix seconds): every ``eval_freq`` steps,
   ``eval_episodes`` deterministic episodes on a single env in this process
   (episode ``i`` reset with seed ``seed + 10000 + i``), through
   :class:`agents.rllib_policy.RLlibPolicy`, as ``agents.evaluate`` runs them.
@@ -290,7 +291,9 @@ def _loop(algo, cfg, run_dir: Path, progress: bool, log) -> dict[str, Any]:
 
     logs = _Logs(run_dir, cfg["env"], log)
     recent = collections.deque(maxlen=100)  # (return, length, success), as SB3's ep_info_buffer
-    evals: dict[str, list] = {"timesteps": [], "results": [], "ep_lengths": [], "successes": []}
+    # wall_clock: when each evaluation started (Unix seconds), as agents.callbacks keeps it
+    evals: dict[str, list] = {"timesteps": [], "results": [], "ep_lengths": [], "successes": [],
+                              "wall_clock": []}
     best_reward = -math.inf
     steps, iteration, n_episodes = 0, 0, 0
     total = cfg["total_timesteps"]
@@ -304,11 +307,12 @@ def _loop(algo, cfg, run_dir: Path, progress: bool, log) -> dict[str, Any]:
 
     def evaluate(steps):
         nonlocal best_reward
+        started = time.time()
         candidate = save(run_dir / "best" / "candidate")
         r, lengths, ok = evaluate_checkpoint(candidate, cfg, cfg["eval_episodes"],
                                              cfg["seed"] + EVAL_SEED_OFFSET)
-        for key, value in zip(("timesteps", "results", "ep_lengths", "successes"),
-                              (steps, r, lengths, ok)):
+        for key, value in zip(("timesteps", "results", "ep_lengths", "successes", "wall_clock"),
+                              (steps, r, lengths, ok, started)):
             evals[key].append(value)
         (run_dir / "eval").mkdir(exist_ok=True)
         np.savez(run_dir / "eval" / "evaluations.npz", **{k: np.array(v) for k, v in evals.items()})

@@ -18,7 +18,8 @@ env and an evaluation env (``vec_env: native``, the default: the env's vector
 batch from ``gym.make_vec``, sync while the id registers no vector entry point,
 under :class:`gradelastic_env.envs.sb3.SB3VecEnv` with the wrappers' vector forms
 and a VecMonitor; ``DummyVecEnv`` / ``SubprocVecEnv``: SB3's own over single
-envs), train with checkpoints, an evaluation callback (best model), TensorBoard
+envs), train with checkpoints, an evaluation callback (best model; it also records when
+each evaluation started, :class:`agents.callbacks.TimedEvalCallback`), TensorBoard
 logs and a progress bar, then save the model, the VecNormalize statistics, a
 summary and the learning-curve plot into
 
@@ -157,10 +158,11 @@ def _tensorboard_dir(run_dir: Path, log=print):
 def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress: bool = True,
           verbose: int = 0, log=print) -> dict[str, Any]:
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from .callbacks import TimedEvalCallback
     from .common import SaveOnInterrupt
     from .config import _algorithms
 
@@ -183,7 +185,7 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
         ))
     if cfg["eval_freq"] > 0:
         eval_env = _make_vec(cfg, 1, cfg["seed"] + 10_000, monitor_dir=None, training=False)
-        callbacks.append(EvalCallback(
+        callbacks.append(TimedEvalCallback(
             eval_env,
             n_eval_episodes=cfg["eval_episodes"],
             eval_freq=max(cfg["eval_freq"] // n, 1),

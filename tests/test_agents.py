@@ -49,6 +49,13 @@ def test_smoke_train_writes_a_loadable_run(smoke_run):
     assert action.shape == (2,)
     summary = json.loads((smoke_run / "train_summary.json").read_text())
     assert summary["timesteps_done"] >= 256 and not summary["interrupted"]
+    # each evaluation's start (agents.callbacks.TimedEvalCallback), on the Monitor's clock
+    evals = np.load(smoke_run / "eval" / "evaluations.npz")
+    assert evals["timesteps"].tolist() == [128, 256]
+    with open(smoke_run / "monitor" / "train.monitor.csv") as f:
+        t_start = json.loads(f.readline()[1:])["t_start"]
+    clock = evals["wall_clock"]
+    assert clock.shape == (2,) and t_start < clock[0] < clock[1]
 
 
 def test_evaluate_writes_video_and_json_line(smoke_run, capsys):

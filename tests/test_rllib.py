@@ -86,6 +86,9 @@ def test_run_folder_has_the_sb3_layout_with_rllib_checkpoints(run):
     assert evals["timesteps"].tolist() == [128, 256]
     assert evals["results"].shape == evals["ep_lengths"].shape == evals["successes"].shape == (2, 2)
     assert np.all(evals["ep_lengths"] <= EPISODE)
+    with open(run / "monitor" / "train.monitor.csv") as f:
+        t_start = json.loads(f.readline()[1:])["t_start"]
+    assert evals["wall_clock"].shape == (2,) and t_start < evals["wall_clock"][0] < evals["wall_clock"][1]
 
 
 def test_logged_metrics(run):
