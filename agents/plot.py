@@ -249,6 +249,8 @@ def make_figure(run_dir, window: int = 100):
     axes[1, 0].set_ylim(-0.03, 1.03)
     axes[1, 0].set_xlabel("env steps")
     axes[1, 1].set_xlabel("wall time (min)" if minutes else "wall time (s)")
+    for ax in axes[1]:
+        ax.set_xlim(left=0)
     for ax in axes.flat:
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
