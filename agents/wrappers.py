@@ -115,6 +115,16 @@ class _FrameTransform:
         raise NotImplementedError
 
 
+def _goal_direction(c: np.ndarray, g: np.ndarray):
+    """``(dist, cos, sin)`` per row of the body-to-goal vector ``g - c`` (``(B, 2)`` each);
+    the +x direction where the two coincide."""
+    d = g - c
+    dist = np.hypot(d[:, 0], d[:, 1])
+    far = dist > 1e-9
+    safe = np.where(far, dist, 1.0)
+    return dist, np.where(far, d[:, 0] / safe, 1.0), np.where(far, d[:, 1] / safe, 0.0)
+
+
 class GoalFrameTransform(_FrameTransform):
     """The ``goal_frame`` transform (see :class:`GoalFrame`), batch-first."""
 
@@ -130,12 +140,7 @@ class GoalFrameTransform(_FrameTransform):
         s2 = self._s2
         surface = obs[:, :s2].reshape(len(obs), -1, 2)
         m, mv, c, cv, g = (obs[:, s2 + 2 * i: s2 + 2 * i + 2].astype(np.float64) for i in range(5))
-        d = g - c
-        dist = np.hypot(d[:, 0], d[:, 1])
-        far = dist > 1e-9
-        safe = np.where(far, dist, 1.0)
-        cos = np.where(far, d[:, 0] / safe, 1.0)
-        sin = np.where(far, d[:, 1] / safe, 0.0)
+        dist, cos, sin = _goal_direction(c, g)
         self._cos[rows], self._sin[rows] = cos, sin
         out = np.concatenate([
             _rotate(cos, sin, m - c), _rotate(cos, sin, mv), _rotate(cos, sin, cv), dist[:, None],
@@ -744,11 +749,7 @@ class PixelTransform(_FrameTransform):
         surface, m, c, g = self._split(obs)
         n = len(obs)
         if self.frame == "goal":
-            d = g - c
-            dist = np.hypot(d[:, 0], d[:, 1])
-            far = dist > 1e-9
-            safe = np.where(far, dist, 1.0)
-            cos, sin = np.where(far, d[:, 0] / safe, 1.0), np.where(far, d[:, 1] / safe, 0.0)
+            _, cos, sin = _goal_direction(c, g)
             origin = c
         else:
             cos, sin, origin = np.ones(n), np.zeros(n), np.zeros((n, 2))
