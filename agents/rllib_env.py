@@ -65,16 +65,15 @@ def make_env(env_config: dict[str, Any]):
     """The env creator (see the module): ``env_config`` holds ``env_id``, ``env_kwargs``,
     ``wrappers``, ``threads``, ``seed`` (the run's), and ``num_envs`` when RLlib asks
     for a vector env."""
-    import numba
-
     import gradelastic_env  # noqa: F401  (registers the ids in this worker)
+    from gradelastic_env.sim.threads import set_thread_count
 
     from .wrappers import VECTOR_WRAPPERS, apply_wrappers
 
     env_id = env_config["env_id"]
     env_kwargs = dict(env_config.get("env_kwargs") or {})
     wrappers = list(env_config.get("wrappers") or [])
-    numba.set_num_threads(max(1, min(int(env_config.get("threads", 1)), numba.config.NUMBA_NUM_THREADS)))
+    set_thread_count(env_config.get("threads", 1))
     num_envs = env_config.get("num_envs")
     if num_envs is None:
         return apply_wrappers(gym.make(env_id, **env_kwargs), wrappers)

@@ -1,7 +1,7 @@
 # SAC on GradElastic/Push-v0 (off-policy; fewer env steps, more compute per step:
-# about 60 steps/s once the gradient steps begin, on this project's 2 idle cores; far
-# fewer on a loaded machine, see the README's learning curves). Same mesh and wrapper
-# as push_ppo.yaml.
+# about 60-75 steps/s once the gradient steps begin on this project's 2 idle cores,
+# about 50 beside two busy processes; see the README's learning curves). Same mesh
+# and wrapper as push_ppo.yaml.
 env: GradElastic/Push-v0
 algo: sac
 env_kwargs:

@@ -28,7 +28,7 @@ import copy
 from dataclasses import dataclass
 
 import numpy as np
-from numba import get_num_threads, njit
+from numba import njit
 
 from . import checks
 from . import stepping as _stepping_module
@@ -43,6 +43,7 @@ from .advance import (
 from .numba_cache import tie_cache_to_callees
 from .state import SimulationDiverged
 from .stepping import energy_input, guard_limit, substep_count, substeps_to_travel
+from .threads import thread_count
 from .world import (
     _OVERFLOW,
     _TANGLED,
@@ -227,7 +228,7 @@ class WorldBatch:
         args = (n_sub, dt, limit, coeffs, active, self._state, self._body, self._material(),
                 surroundings, self._manipulator, self._self_contact, self._work,
                 self._tangles, out)
-        threads = min(get_num_threads(), n)
+        threads = min(thread_count(), n)
         if threads > 1:
             advance_batch_parallel(*args, threads)
         else:  # no thread start-up for one copy or one thread

@@ -23,7 +23,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numba import get_num_threads
 
 from . import checks
 from .advance import (
@@ -68,6 +67,7 @@ from .tangled import (
     tangled_bodies,
     untangled_bodies,
 )
+from .threads import thread_count
 
 __all__ = [
     "World",
@@ -1048,7 +1048,7 @@ class World(WorldBase):
                     self._surroundings(), self._manipulator_bundle(),
                     self._self_contact_bundle(), self._work, self._tangles)
             if self.parallel:
-                out = advance_parallel(*args, get_num_threads())
+                out = advance_parallel(*args, thread_count())
             else:
                 out = advance(*args)
             if self._sc_status[_OVERFLOW]:
