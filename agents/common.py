@@ -3,6 +3,7 @@ element budget (given, or derived from a target step time), the speed probe."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 from typing import Any
@@ -170,25 +171,58 @@ class SaveOnInterrupt:
     """A training loop's block that Ctrl-C (also when started in the background, where
     SIGINT is inherited as ignored) and SIGTERM (e.g. ``timeout``) end early instead of
     killing the run, so the caller saves the model after it; ``interrupted`` tells
-    whether they did. The previous signal handlers are back after the block."""
+    whether they did. After an interrupt the two signals are held (logged, not
+    raised) until :meth:`saving` ends: a second Ctrl-C, or ``timeout`` passing its
+    signal on to a process that got it already, used to stop the save half way and
+    lose the model. Without an interrupt the previous handlers are back after the
+    block; with one, after :meth:`saving`."""
+
+    _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self, log):
         self.log = log
         self.interrupted = False
         self._previous = {}
+        self._held = False
 
     def __enter__(self):
         def stop(signum, frame):
             raise KeyboardInterrupt
 
-        self._previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        self._previous = {sig: signal.signal(sig, stop) for sig in self._SIGNALS}
         return self
 
-    def __exit__(self, kind, value, traceback):
+    def _hold(self) -> None:
+        def hold(signum, frame):
+            self.log("still saving the model: the run ends when it is written")
+
+        for sig in self._SIGNALS:
+            previous = signal.signal(sig, hold)
+            self._previous.setdefault(sig, previous)
+        self._held = True
+
+    def _restore(self) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+        self._previous = {}
+        self._held = False
+
+    def __exit__(self, kind, value, traceback):
         if kind is not None and issubclass(kind, KeyboardInterrupt):
+            self._hold()
             self.interrupted = True
             self.log("\ninterrupted: saving the model before leaving")
             return True
+        self._restore()
         return False
+
+    @contextlib.contextmanager
+    def saving(self):
+        """The block that writes the model: SIGINT and SIGTERM are held through it,
+        and the handlers from before the run are back after it."""
+        if not self._held:
+            self._hold()
+        try:
+            yield
+        finally:
+            self._restore()

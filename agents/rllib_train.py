@@ -381,7 +381,8 @@ def _loop(algo, cfg, run_dir: Path, progress: bool, log) -> dict[str, Any]:
                 bar.close()
             logs.close()
     wall = time.perf_counter() - start
-    save(run_dir / "model")
+    with run.saving():
+        save(run_dir / "model")
     return {
         "env": cfg["env"],
         "algo": cfg["algo"],

@@ -232,7 +232,8 @@ def train(cfg: dict[str, Any], env_info: dict[str, Any], run_dir: Path, progress
             progress_bar=progress,
         )
     wall = time.perf_counter() - start
-    save()
+    with run.saving():
+        save()
     summary = {
         "env": cfg["env"],
         "algo": cfg["algo"],

@@ -412,3 +412,42 @@ def test_rllib_backend_without_ray_names_the_extra(tmp_path, capsys):
     (run / "model").mkdir()
     assert evaluate_mod.main([str(run), "--episodes", "1"]) == 2
     assert "pip install 'gradelastic_env[distributed]'" in capsys.readouterr().err
+
+
+def test_a_second_interrupt_while_the_model_is_saved_is_held_and_the_save_finishes():
+    # `timeout -s INT` (or a second Ctrl-C) can deliver SIGINT again right after the
+    # first: it used to raise inside model.save and leave the run without a model
+    import os
+    import signal
+    import time
+
+    from agents.common import SaveOnInterrupt
+
+    logs, saved = [], []
+    before = signal.getsignal(signal.SIGINT)
+    with SaveOnInterrupt(logs.append) as run:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5)  # the handler raises at the next bytecode, long before this ends
+    assert run.interrupted
+    os.kill(os.getpid(), signal.SIGINT)  # between the training block and the save
+    with run.saving():
+        os.kill(os.getpid(), signal.SIGTERM)
+        saved.append("model")
+    assert saved == ["model"]
+    assert sum("still saving" in line for line in logs) == 2
+    assert signal.getsignal(signal.SIGINT) is before  # the handlers from before the run
+
+
+def test_without_an_interrupt_the_handlers_are_back_after_the_training_block():
+    import signal
+
+    from agents.common import SaveOnInterrupt
+
+    before = signal.getsignal(signal.SIGINT)
+    with SaveOnInterrupt(lambda line: None) as run:
+        assert signal.getsignal(signal.SIGINT) is not before
+    assert not run.interrupted
+    assert signal.getsignal(signal.SIGINT) is before
+    with run.saving():
+        assert signal.getsignal(signal.SIGINT) is not before
+    assert signal.getsignal(signal.SIGINT) is before
