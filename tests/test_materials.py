@@ -34,10 +34,12 @@ def test_stored_calibration_is_what_the_tests_measure(dim, nu):
     stored = [r for r in stored_calibration() if r["dim"] == dim and r["poisson_ratio"] == nu]
     assert len(stored) == 1
     (fresh,) = measure_calibration(poisson_ratios=(nu,), dims=(dim,))
-    # the same measurement again: equal to round-off (reached: ~1e-15)
-    assert fresh["young_modulus_ratio"] == pytest.approx(stored[0]["young_modulus_ratio"], rel=1e-12)
+    # the same measurement again: equal to round-off (reached: ~1e-15 on the CPU that
+    # stored it; on another, an AMD EPYC, 4.4e-12 and 6.4e-12 at 3D nu 0.45: numba
+    # compiles for the host and NumPy's SIMD and BLAS kernels round by it)
+    assert fresh["young_modulus_ratio"] == pytest.approx(stored[0]["young_modulus_ratio"], rel=1e-11)
     assert fresh["measured_poisson_ratio"] == pytest.approx(stored[0]["measured_poisson_ratio"],
-                                                            abs=1e-12)
+                                                            abs=1e-11)
 
 
 def test_stored_calibration_covers_the_range():

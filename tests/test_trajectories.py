@@ -16,9 +16,20 @@ when its default target family took the two-sided kinds back (8 kinds instead of
 the drawn targets, so the observations and rewards, differ; the physics is
 untouched: Push-v0's and the 3D world's parts kept every bit).
 
-Re-record (only for an intended change of behaviour, saying so in the commit)::
+The bits depend on the processor as well as on the code: numba compiles for the host
+CPU and NumPy and its BLAS pick their SIMD kernels by it, so on another CPU the same
+code rounds differently (measured: on an AMD EPYC, ``znver3``, Shape-v0's
+observations differ from the first recording by up to 7e-5 over its 142 steps, its
+IoU by 1.3e-3, a voxel's worth, while Push-v0's and the 3D world's keep every bit).
+A CPU that has a recording of its own, ``data/trajectories-<cpu>.npz`` (``<cpu>`` as
+LLVM names the host, e.g. ``znver3``), is held to it bit for bit; any other to
+``data/trajectories.npz``, the first one.
 
-    .venv/bin/python tests/test_trajectories.py --record
+Re-record (only for an intended change of behaviour, saying so in the commit; then
+also on every CPU that has a recording of its own, or delete those)::
+
+    .venv/bin/python tests/test_trajectories.py --record          # the first one
+    .venv/bin/python tests/test_trajectories.py --record-this-cpu # this CPU's own
 """
 
 from __future__ import annotations
@@ -29,13 +40,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from llvmlite import binding as llvm
 
 import gradelastic_env  # noqa: F401  (registers the ids)
 from gradelastic_env.sim.mesh import build_mesh
 from gradelastic_env.sim.voxels import make_shape
 from gradelastic_env.sim.world import HalfPlane, Manipulator, World
 
-DATA = Path(__file__).parent / "data" / "trajectories.npz"
+FIRST_RECORDING = Path(__file__).parent / "data" / "trajectories.npz"
+THIS_CPU_RECORDING = FIRST_RECORDING.with_name(f"trajectories-{llvm.get_host_cpu_name()}.npz")
+DATA = THIS_CPU_RECORDING if THIS_CPU_RECORDING.exists() else FIRST_RECORDING
 ENV_CASES = {"push": "GradElastic/Push-v0", "shape": "GradElastic/Shape-v0"}
 
 
@@ -117,7 +131,7 @@ def _assert_identical(expected: dict, got: dict) -> None:
     assert set(got) == set(expected)
     for key, value in expected.items():
         assert got[key].shape == value.shape, key
-        assert np.array_equal(got[key], value), f"{key} differs from the recorded trajectory"
+        assert np.array_equal(got[key], value), f"{key} differs from the recorded trajectory {DATA.name}"
 
 
 @pytest.mark.parametrize("name", sorted(ENV_CASES))
@@ -131,7 +145,9 @@ def test_3d_world_trajectory_is_bit_identical_to_the_recording(parallel):
 
 
 if __name__ == "__main__":
-    if "--record" not in sys.argv:
-        sys.exit("usage: python tests/test_trajectories.py --record")
-    np.savez_compressed(DATA, **record())
-    print(f"wrote {DATA}")
+    targets = {"--record": FIRST_RECORDING, "--record-this-cpu": THIS_CPU_RECORDING}
+    chosen = [targets[a] for a in sys.argv[1:] if a in targets]
+    if len(chosen) != 1:
+        sys.exit("usage: python tests/test_trajectories.py --record | --record-this-cpu")
+    np.savez_compressed(chosen[0], **record())
+    print(f"wrote {chosen[0]}")
