@@ -183,7 +183,6 @@ class SaveOnInterrupt:
         self.log = log
         self.interrupted = False
         self._previous = {}
-        self._held = False
 
     def __enter__(self):
         def stop(signum, frame):
@@ -196,16 +195,13 @@ class SaveOnInterrupt:
         def hold(signum, frame):
             self.log("still saving the model: the run ends when it is written")
 
-        for sig in self._SIGNALS:
-            previous = signal.signal(sig, hold)
-            self._previous.setdefault(sig, previous)
-        self._held = True
+        for sig in self._SIGNALS:  # held twice: the handlers from before the run kept
+            self._previous.setdefault(sig, signal.signal(sig, hold))
 
     def _restore(self) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous = {}
-        self._held = False
 
     def __exit__(self, kind, value, traceback):
         if kind is not None and issubclass(kind, KeyboardInterrupt):
@@ -220,8 +216,7 @@ class SaveOnInterrupt:
     def saving(self):
         """The block that writes the model: SIGINT and SIGTERM are held through it,
         and the handlers from before the run are back after it."""
-        if not self._held:
-            self._hold()
+        self._hold()
         try:
             yield
         finally:

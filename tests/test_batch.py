@@ -2,12 +2,12 @@
 worlds, through the common path and every rare one (a fast body's re-planned step,
 a divergence, a tangled copy's relaxation), and an inactive copy is left alone."""
 
-import numba
 import numpy as np
 import pytest
 
 from gradelastic_env.sim.batch import WorldBatch
 from gradelastic_env.sim.mesh import build_mesh
+from gradelastic_env.sim.threads import threads_set_to
 from gradelastic_env.sim.voxels import make_shape
 from gradelastic_env.sim.world import HalfPlane, Manipulator, Plasticity, World
 
@@ -60,12 +60,8 @@ def _drive(batch, singles, rng, steps):
 @pytest.mark.parametrize("plastic", [False, True])
 def test_copies_evolve_as_single_worlds(plastic, threads):
     """On one thread (the serial kernel) and on two (copies dealt out in turn)."""
-    previous = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
+    with threads_set_to(threads):
         _copies_evolve_as_single_worlds(plastic)
-    finally:
-        numba.set_num_threads(previous)
 
 
 def _copies_evolve_as_single_worlds(plastic):
@@ -208,9 +204,7 @@ def test_copies_with_their_own_material_evolve_as_single_worlds(threads):
     """Each copy its own density, stiffness, volume term, table friction and
     manipulator radius and friction: one kernel call, each copy's bits its single
     world's (on one thread and on two)."""
-    previous = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
+    with threads_set_to(threads):
         batch, singles = _pair(3)
         for c, (material, contact) in enumerate(_VARIANTS):
             _vary(batch.worlds[c], material, contact)
@@ -222,8 +216,6 @@ def test_copies_with_their_own_material_evolve_as_single_worlds(threads):
             w.set_positions(x)
             batch.worlds[c].set_positions(x)
         _drive(batch, singles, rng, 30)
-    finally:
-        numba.set_num_threads(previous)
 
 
 def test_copies_with_their_own_floor_friction_evolve_as_single_worlds_3d():

@@ -10,6 +10,7 @@ import time
 import gymnasium as gym
 
 from ..envs import ENV_IDS
+from ..sim.threads import threads_set_to
 
 
 def time_env_steps(env, steps: int = 0, seconds: float = 0.0, render: bool = False) -> dict:
@@ -93,16 +94,11 @@ def time_vector_env(envs, seconds: float) -> float:
 
 
 def _time_vec(env_id: str, mode: str, num_envs: int, seconds: float, threads=None) -> float:
-    import numba
-
     envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode)
-    previous = numba.get_num_threads()
     try:
-        if threads is not None:
-            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        return time_vector_env(envs, seconds)
+        with threads_set_to(threads):
+            return time_vector_env(envs, seconds)
     finally:
-        numba.set_num_threads(previous)
         envs.close()
 
 

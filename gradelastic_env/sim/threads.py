@@ -19,11 +19,12 @@ up in ``sys.modules``; one imported later sets its own count afterwards.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import numba
 
-__all__ = ["thread_count", "set_thread_count"]
+__all__ = ["thread_count", "set_thread_count", "threads_set_to"]
 
 _started = False
 
@@ -52,3 +53,16 @@ def set_thread_count(n: int) -> None:
     as :func:`_start` does."""
     _start()
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
+@contextlib.contextmanager
+def threads_set_to(n: int | None):
+    """A block run with :func:`set_thread_count` ``(n)`` (``None``: as it is), the
+    count from before put back after it."""
+    previous = thread_count()
+    try:
+        if n is not None:
+            set_thread_count(n)
+        yield
+    finally:
+        numba.set_num_threads(previous)
