@@ -288,6 +288,36 @@ def test_a_vertex_on_a_wall_slides_along_it_while_the_floor_is_met():
     assert not np.allclose(held[bottom, :2], x[bottom, :2])  # they slid along it
 
 
+def test_a_pair_with_a_vertex_on_a_wall_opens_along_the_wall():
+    # a vertex resting on the wall z = 0 under a triangle that faces it 0.1 above (the
+    # crease where a sagging body's side meets its contact patch): the push apart is
+    # straight into the wall for the vertex, so the triangle takes the whole gap and
+    # the vertex stays on the wall; without the walls the vertex goes through it (and
+    # the walls' clamp would put it back, the pair in contact again, pass after pass)
+    h, thickness = 0.1, 0.3
+    x0 = np.array([[0.3, 0.3, 0.0], [0.0, 0.0, h], [0.0, 1.0, h], [1.0, 0.0, h]])
+    v0 = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    tris = np.array([[1, 2, 3]], dtype=np.int64)  # outward normal (b - a) x (c - a) = -z
+    cand = np.array([[0, 0]], dtype=np.int64)
+    inv = np.ones(4)
+    free_x, free_v = x0.copy(), v0.copy()
+    assert sc.resolve_self_contact_3d(free_x, free_v, inv, tris, cand, 1, thickness) == 1
+    assert free_x[0, 2] < -0.01
+    x, v = x0.copy(), v0.copy()
+    normal, offset = np.array([[0.0, 0.0, 1.0]]), np.zeros(1)
+    passes = 0
+    while sc.resolve_self_contact_3d(x, v, inv, tris, cand, 1, thickness, None, None,
+                                     normal, offset):
+        passes += 1  # (the triangle tilts as it rises: a second, smaller push)
+        assert x[0, 2] == 0.0  # on the wall: it moves only along it
+        assert passes < 4
+    assert passes >= 1
+    dist, u, s, w, *_ = sc.closest_point(x, 0, 1, 2, 3)
+    assert thickness * (1 - 1e-3) <= dist < thickness * (1 + 1e-2)  # the triangle took the gap
+    closing = v[0, 2] - (u * v[1, 2] + s * v[2, 2] + w * v[3, 2])
+    assert closing < 0.05  # its approach along the pushes removed (the tilt turned n)
+
+
 def two_blocks(gap=2):
     """Two 4x4x4 cubes side by side along x, ``gap`` voxels apart, as one mesh."""
     vox = np.zeros((10 + gap, 6, 6), dtype=bool)

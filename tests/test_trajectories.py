@@ -14,7 +14,10 @@ recording over its 140 steps, contact forces in N per metre, 1050 and 1500 times
 former numbers; the 3D world's part unchanged). Shape-v0's part once more in issue 16,
 when its default target family took the two-sided kinds back (8 kinds instead of 4:
 the drawn targets, so the observations and rewards, differ; the physics is
-untouched: Push-v0's and the 3D world's parts kept every bit).
+untouched: Push-v0's and the 3D world's parts kept every bit). The 3D world's part
+once more when a 3D self-contact pair with a vertex resting on a wall began to open
+along the wall instead of into it (in both recordings: the 3D world keeps every bit
+across CPUs; its first 5 steps kept theirs, the ball then rests on the floor).
 
 The bits depend on the processor as well as on the code: numba compiles for the host
 CPU and NumPy and its BLAS pick their SIMD kernels by it, so on another CPU the same

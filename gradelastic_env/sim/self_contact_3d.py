@@ -69,7 +69,10 @@ inertia tensor (:func:`_restore_spin_3d`: the least kinetic change that does it)
    :func:`~gradelastic_env.sim.contact._closest_on_triangle`) along their line:
    ``Δp = w_p λ n``, ``Δa = -w_a u λ n`` (and ``b``, ``c`` alike), ``λ = depth / (w_p +
    u² w_a + s² w_b + w² w_c)``; their approaching normal velocity is removed
-   (inelastic, frictionless) and their angular momentum restored; a pair within
+   (inelastic, frictionless) and their angular momentum restored (a vertex of the
+   pair that rests on a wall the push would take it into moves only along the
+   wall, as the floors' vertices do, and the others take the gap:
+   :func:`_resolve_pair_along_walls`); a pair within
    ``_SLACK`` of the thickness counts as clear, as a tetrahedron within ``_SLACK`` of
    its floor does (a projection lands a hair short, and the sweeps would go on
    repeating it until ``CONSTRAINT_PASSES``). A vertex behind the triangle is on the
@@ -848,12 +851,96 @@ def surface_drift_3d(x, surface_vertices, reference):
 
 
 @njit(cache=True)
+def _into_wall(x, u, dx, dy, dz, plane_normal, plane_offset, reach):
+    """Whether the move ``(dx, dy, dz)`` takes vertex ``u``, resting on a wall (within
+    ``reach``), into it."""
+    for k in range(plane_offset.shape[0]):
+        nx = plane_normal[k, 0]
+        ny = plane_normal[k, 1]
+        nz = plane_normal[k, 2]
+        if (nx * x[u, 0] + ny * x[u, 1] + nz * x[u, 2] - plane_offset[k] <= reach
+                and nx * dx + ny * dy + nz * dz < 0.0):
+            return True
+    return False
+
+
+@njit(cache=True)
+def _pair_on_walls(x, p, a, b, c, nx, ny, nz, plane_normal, plane_offset, reach):
+    """Whether pushing the pair apart along ``n`` (``p`` out, ``a b c`` in) would take
+    one of its vertices into a wall it rests on (within ``reach``)."""
+    return (_into_wall(x, p, nx, ny, nz, plane_normal, plane_offset, reach)
+            or _into_wall(x, a, -nx, -ny, -nz, plane_normal, plane_offset, reach)
+            or _into_wall(x, b, -nx, -ny, -nz, plane_normal, plane_offset, reach)
+            or _into_wall(x, c, -nx, -ny, -nz, plane_normal, plane_offset, reach))
+
+
+@njit(cache=True)
+def _resolve_pair_along_walls(x, v, inv_mass, p, a, b, c, u, s, w, nx, ny, nz, depth,
+                              plane_normal, plane_offset, reach):
+    """:func:`resolve_self_contact_3d`'s projection of one pair of which a vertex rests
+    on a wall that the push apart would take it into: as the floors do
+    (:func:`_along_walls`), such a vertex moves only along the wall and the others
+    take the gap (the wall takes the rest, as it takes the vertex's weight). Without
+    this the walls put the vertex back after every pass and the pair stays in contact
+    (a soft ball resting on the table: a vertex of its contact patch under the
+    neighbouring triangles of its sagging side, projected in every one of the passes
+    in a fifth of the sub-steps). ``depth`` is the gap still to open; the move is the
+    least mass-weighted one along the allowed directions, its approaching normal
+    velocity removed and its angular momentum given back as for a free pair (the
+    walls are external: they take momentum). Returns whether it moved anything."""
+    share = (1.0, u, s, w)
+    group = (p, a, b, c)
+    sign = (1.0, -1.0, -1.0, -1.0)
+    dirs = np.empty((4, 3))
+    wsum = 0.0
+    for i in range(4):
+        q = group[i]
+        dx, dy, dz = _along_walls(x, q, sign[i] * nx, sign[i] * ny, sign[i] * nz,
+                                  plane_normal, plane_offset, reach)
+        dirs[i, 0] = dx
+        dirs[i, 1] = dy
+        dirs[i, 2] = dz
+        # the gap opens by share · (n · move) per unit of the vertex's move
+        wsum += inv_mass[q] * share[i] * share[i] * sign[i] * (nx * dx + ny * dy + nz * dz)
+    if not wsum > 0.0:
+        return False
+    lam = depth / wsum
+    vn = 0.0
+    for i in range(4):
+        q = group[i]
+        vn += sign[i] * share[i] * (v[q, 0] * nx + v[q, 1] * ny + v[q, 2] * nz)
+    j = -vn / wsum if vn < 0.0 else 0.0
+    tx = 0.0  # Σ m Δx × v over the vertices that move
+    ty = 0.0
+    tz = 0.0
+    for i in range(4):
+        q = group[i]
+        g = inv_mass[q] * share[i]
+        if not g > 0.0:
+            continue
+        x[q, 0] += g * lam * dirs[i, 0]
+        x[q, 1] += g * lam * dirs[i, 1]
+        x[q, 2] += g * lam * dirs[i, 2]
+        v[q, 0] += g * j * dirs[i, 0]
+        v[q, 1] += g * j * dirs[i, 1]
+        v[q, 2] += g * j * dirs[i, 2]
+        tx += share[i] * (dirs[i, 1] * v[q, 2] - dirs[i, 2] * v[q, 1])
+        ty += share[i] * (dirs[i, 2] * v[q, 0] - dirs[i, 0] * v[q, 2])
+        tz += share[i] * (dirs[i, 0] * v[q, 1] - dirs[i, 1] * v[q, 0])
+    _restore_spin_3d(x, v, inv_mass, group, lam * tx, lam * ty, lam * tz)
+    return True
+
+
+@njit(cache=True)
 def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thickness,
-                            vertex_body=None, body_tangled=None):
+                            vertex_body=None, body_tangled=None, plane_normal=None,
+                            plane_offset=None):
     """Resolve the listed pairs closer than ``(1 - _SLACK) thickness`` (in list
     order, in place), but those with a vertex of a tangled body
-    (``body_tangled[vertex_body[i]]``, when given). Returns the number of pairs in
-    contact."""
+    (``body_tangled[vertex_body[i]]``, when given). With the walls (``plane_normal
+    (P, 3)``, ``plane_offset (P,)``, when given) a pair with a vertex that rests on a
+    wall the push would take it into moves along that wall
+    (:func:`_resolve_pair_along_walls`). Returns the number of pairs in contact."""
     contacts = 0
     for k in range(count):
         p = candidates[k, 0]
@@ -893,6 +980,14 @@ def resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates, count, thi
         wa = inv_mass[a] * u
         wb = inv_mass[b] * s
         wc = inv_mass[c] * w
+        # resting on a wall: as close as the walls' clamp leaves it (its round-off)
+        if plane_offset is not None and _pair_on_walls(x, p, a, b, c, nx, ny, nz, plane_normal,
+                                                       plane_offset, _ON_WALL * thickness):
+            if _resolve_pair_along_walls(x, v, inv_mass, p, a, b, c, u, s, w, nx, ny, nz,
+                                         thickness - dist, plane_normal, plane_offset,
+                                         _ON_WALL * thickness):
+                contacts += 1
+            continue
         wsum = wp + wa * u + wb * s + wc * w
         if not wsum > 0.0:
             continue
@@ -985,10 +1080,12 @@ def self_contact_sweep_3d(x, v, inv_mass, element_offsets, element_vertices, q, 
             status[2] += 1
     if status[3] != 0:
         projected += resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates,
-                                             status[1], thickness, vertex_body, body_tangled)
+                                             status[1], thickness, vertex_body, body_tangled,
+                                             plane_normal, plane_offset)
     else:
         projected += resolve_self_contact_3d(x, v, inv_mass, surface_tris, candidates,
-                                             status[1], thickness)
+                                             status[1], thickness, None, None, plane_normal,
+                                             plane_offset)
     return projected
 
 
