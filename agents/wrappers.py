@@ -23,6 +23,10 @@ action is read, never the environment's dynamics, reward or success test.
   ellipse, a squeeze) is "press this side, then that one", not a half-turn of
   velocity commands the policy has to discover; ``ShapePressScript`` is the
   reference rule in this action space.
+- ``shape3d_press`` (Shape3D): a press action in the target's frame: which of 9
+  sites (5 on the top, 4 on the sides) and to what level of the body's height or
+  radius; the wrapper drives the sphere over the body, in, holds and withdraws, so
+  shaping is a short sequence of presses to choose.
 - ``Pixels`` (Push, a config's ``observation: pixels``, not a ``wrappers`` name): the
   scene drawn as small pictures, the last few stacked, for a CNN policy; in the
   body-to-goal frame (action rotated as ``goal_frame`` does) or the world's.
@@ -49,7 +53,8 @@ from gymnasium.vector.utils import batch_space
 __all__ = ["GoalFrame", "GoalFrame3D", "ShapeFrame", "ShapePress", "GoalFrameVector",
            "GoalFrame3DVector", "ShapeFrameVector", "ShapePressVector", "GoalFrameTransform",
            "GoalFrame3DTransform", "ShapeFrameTransform", "ShapePressTransform",
-           "ShapePressScript", "WRAPPERS", "VECTOR_WRAPPERS", "apply_wrappers",
+           "ShapePressScript", "Shape3DPress", "Shape3DPressVector", "Shape3DPressTransform",
+           "WRAPPERS", "VECTOR_WRAPPERS", "apply_wrappers",
            "apply_vector_wrappers", "Pixels", "PixelsVector", "PixelTransform",
            "check_pixel_options", "pixel_wrappers", "PIXEL_DEFAULTS", "PIXEL_FRAMES", "PIXEL_ENVS",
            "PIXEL_COLORS", "GRAY_LEVELS"]
@@ -383,6 +388,191 @@ class ShapePressTransform(ShapeFrameTransform):
         return (v / norm).astype(np.float32)
 
 
+class Shape3DPressTransform(_FrameTransform):
+    """The ``shape3d_press`` transform (see :class:`Shape3DPress`), batch-first: a
+    discrete press action (a site of the target's frame and a level), turned into
+    the sphere's velocity commands along the press's waypoints.
+
+    ``settled`` are the observed surface points of the settled body before it is
+    turned (``Tabletop3DEnv.settled_surface``); ``scene`` gives them and, in arena
+    units, the sphere's radius and its largest move in one control step
+    (``manipulator_speed x control_dt``)."""
+
+    # press sites in the target's frame, in units of the body's radius at reset:
+    # five on the top (the centre and half a radius along +-x, +-y), four on the sides
+    top_sites = ((0.0, 0.0), (0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5))
+    side_sites = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+    # a top press lowers the sphere's underside to level x the body's height at reset;
+    # a side press brings its rim to level x the body's radius from its axis
+    levels = (0.4, 0.5, 0.6, 0.7, 0.8)
+    hold = 6               # steps a press is held at its deepest (the clay creeps)
+    arrived = 1e-6         # [arena units]: the sphere is at a waypoint (the drive reaches it)
+    done_scale = 3.0       # presses on a site that read 1 in the observation
+
+    def __init__(self, raw_space: spaces.Box, num_envs: int, settled: np.ndarray,
+                 radius: float = 0.1, step: float = 0.025):
+        super().__init__(raw_space, num_envs)
+        from gradelastic_env.envs.shape3d import TARGET_DIRECTIONS
+
+        self._s3 = raw_space.shape[0] - 12 - TARGET_DIRECTIONS  # 3 S surface coordinates
+        if settled.shape != (self._s3 // 3, 3):
+            raise ValueError(f"settled must hold the {self._s3 // 3} observed surface points, "
+                             f"got shape {settled.shape}")
+        self._settled = np.asarray(settled, dtype=np.float64)
+        self._radius, self._step = float(radius), float(step)
+        n_sites = len(self.top_sites) + len(self.side_sites)
+        size = 16 + TARGET_DIRECTIONS + 2 * n_sites + 3
+        self.observation_space = spaces.Box(-2.0, 2.0, shape=(size,), dtype=np.float32)
+        self.action_space = spaces.MultiDiscrete([n_sites, len(self.levels)])
+        self._cos = np.ones(num_envs)
+        self._sin = np.zeros(num_envs)
+        self._height = np.zeros(num_envs)   # the body's at reset (arena units)
+        self._width = np.zeros(num_envs)    # its radius about its centre of mass at reset
+        # the press in progress per copy: its site (-1: none), level, waypoint (index
+        # into its route), steps held at the deepest point, steps spent on the waypoint
+        self._site = np.full(num_envs, -1, dtype=np.intp)
+        self._level = np.zeros(num_envs, dtype=np.intp)
+        self._waypoint = np.zeros(num_envs, dtype=np.intp)
+        self._held = np.zeros(num_envs, dtype=np.intp)
+        self._spent = np.zeros(num_envs, dtype=np.intp)
+        self._budget = np.zeros(num_envs, dtype=np.intp)
+        self._routes = [[] for _ in range(num_envs)]
+        self._centre = np.zeros((num_envs, 2))
+        self._done = np.zeros((num_envs, n_sites))  # presses finished per site
+        self._last = np.zeros((num_envs, raw_space.shape[0]), dtype=np.float64)
+
+    @classmethod
+    def for_env(cls, raw_space, num_envs, scene):
+        cfg = scene.config
+        half = cfg["arena_half_size"]
+        return cls(raw_space, num_envs, scene.settled_surface(),
+                   radius=cfg["manipulator_radius"] / half,
+                   step=cfg["manipulator_speed"] * cfg["control_dt"] / half)
+
+    def _split(self, obs):
+        s3 = self._s3
+        surface = obs[:, :s3].reshape(len(obs), -1, 3).astype(np.float64)
+        m, mv, c, cv = (obs[:, s3 + 3 * i: s3 + 3 * i + 3].astype(np.float64) for i in range(4))
+        extent = obs[:, s3 + 12:].astype(np.float64)
+        return surface, m, mv, c, cv, extent
+
+    def start(self, obs, rows=None):
+        rows = self._rows(rows)
+        surface, _, _, c, _, extent = self._split(obs)
+        # the frame: the body's own turn about the vertical at reset, which the target
+        # shares (each target is the settled body pressed in its own frame, turned
+        # with it): the planar rotation that best fits the settled surface points to
+        # the observed ones (the target's extents, 32 rays from its centroid, are too
+        # coarse to show a squeeze's direction)
+        p = surface[:, :, :2] - c[:, None, :2]
+        q = self._settled[None, :, :2]
+        dot = np.einsum("bki,bki->b", p, np.broadcast_to(q, p.shape))
+        cross = np.sum(q[..., 0] * p[..., 1] - q[..., 1] * p[..., 0], axis=1)
+        theta = np.arctan2(cross, dot)
+        self._cos[rows], self._sin[rows] = np.cos(theta), np.sin(theta)
+        self._height[rows] = surface[:, :, 2].max(axis=1)
+        self._width[rows] = np.hypot(*(surface[:, :, :2] - c[:, None, :2]).transpose(2, 0, 1)).max(axis=1)
+        self._centre[rows] = c[:, :2]
+        self._site[rows] = -1
+        self._done[rows] = 0.0
+
+    def _route(self, b, m, c):
+        """Copy ``b``'s press waypoints ``[(point (3,), held), ...]`` (world frame, arena
+        units) about ``c`` (the centre of mass in the table's plane at reset, where the
+        target's press was made), from the sphere at ``m``: the geometry of
+        :func:`gradelastic_env.envs.shape3d.press_recipe`, which makes the targets.
+        Fixed for the press: a body that slides under it does not drag the sphere
+        along."""
+        site, f = self._site[b], self.levels[self._level[b]]
+        h, r, R = self._height[b], self._width[b], self._radius
+        up = h + 1.5 * R
+        start = (np.array([m[0], m[1], up]), False)
+        n_top = len(self.top_sites)
+        cos, sin = self._cos[b], self._sin[b]
+        if site < n_top:
+            ox, oy = self.top_sites[site]
+            xy = c + r * np.array([cos * ox - sin * oy, sin * ox + cos * oy])
+            return [start, (np.array([*xy, up]), False), (np.array([*xy, f * h + R]), True),
+                    (np.array([*xy, up]), False)]
+        ox, oy = self.side_sites[site - n_top]
+        d = np.array([cos * ox - sin * oy, sin * ox + cos * oy])
+        out = c + d * (r + 1.5 * R)  # outside the body at reset by half the sphere's radius
+        mid = max(0.45 * h, R)
+        return [start, (np.array([*out, up]), False), (np.array([*out, mid]), False),
+                (np.array([*(c + d * (f * r + R)), mid]), True),
+                (np.array([*out, mid]), False), (np.array([*out, up]), False)]
+
+    def observe(self, obs, rows=None):
+        rows = self._rows(rows)
+        self._last[rows] = obs
+        _, m, mv, c, cv, extent = self._split(obs)
+        cos, sin = self._cos[rows], self._sin[rows]
+
+        def turn(v):  # into the target's frame, about the vertical
+            return np.concatenate([_rotate(cos, sin, v[:, :2]), v[:, 2:]], axis=1)
+
+        n_sites = self.action_space.nvec[0]
+        site = self._site[rows]
+        busy = site >= 0
+        current = np.zeros((len(rows), n_sites))
+        current[np.flatnonzero(busy), site[busy]] = 1.0
+        level = np.where(busy, np.asarray(self.levels)[self._level[rows]], 0.0)
+        rel = m - c
+        rel[:, 2] = m[:, 2]
+        out = np.concatenate([
+            turn(rel), turn(mv), turn(cv), c[:, :2], cos[:, None], sin[:, None],
+            self._height[rows, None], self._width[rows, None], c[:, 2:], extent,
+            current, np.minimum(self._done[rows] / self.done_scale, 2.0),
+            level[:, None], busy[:, None].astype(np.float64),
+            np.minimum(self._waypoint[rows] / 6.0, 1.0)[:, None],
+        ], axis=1)
+        return np.clip(out, -2.0, 2.0).astype(np.float32)
+
+    def _press_actions(self, actions) -> np.ndarray:
+        a = self._actions(actions)
+        n_sites, n_levels = self.action_space.nvec
+        ok = np.isfinite(a) & (a == np.round(a))
+        site_ok = ok[:, 0] & (a[:, 0] >= 0) & (a[:, 0] < n_sites)
+        level_ok = ok[:, 1] & (a[:, 1] >= 0) & (a[:, 1] < n_levels)
+        if not (site_ok.all() and level_ok.all()):
+            raise ValueError(f"actions must be (site, level) integers with site in 0..{n_sites - 1} "
+                             f"and level in 0..{n_levels - 1}, got {np.asarray(actions).tolist()}")
+        return a.astype(np.intp)
+
+    def act(self, actions):
+        a = self._press_actions(actions)
+        surface, m, _, c, _, _ = self._split(self._last)
+        out = np.zeros((self.num_envs, 3), dtype=np.float32)
+        for b in range(self.num_envs):
+            if self._site[b] < 0:  # free: the action's press begins where the sphere is
+                self._site[b], self._level[b] = a[b, 0], a[b, 1]
+                self._waypoint[b] = self._held[b] = self._spent[b] = 0
+                self._routes[b] = self._route(b, m[b], self._centre[b])
+            route = self._routes[b]
+            while True:
+                point, held = route[self._waypoint[b]]
+                gap = point - m[b]
+                if self._spent[b] == 0:  # a new waypoint: twice the steps the move takes
+                    self._budget[b] = 2 * int(np.abs(gap).max() / self._step) + 10
+                # there (or stuck on the way: the body or the arena's bounds in the way)
+                late = self._spent[b] > self._budget[b]
+                if np.abs(gap).max() <= self.arrived or late:
+                    if held and self._held[b] < self.hold:
+                        self._held[b] += 1
+                        break  # hold still
+                    self._waypoint[b] += 1
+                    self._spent[b] = 0
+                    if self._waypoint[b] == len(route):  # the press is over
+                        self._done[b, self._site[b]] += 1
+                        self._site[b] = -1
+                        break
+                    continue
+                self._spent[b] += 1
+                out[b] = np.clip(gap / self._step, -1.0, 1.0)
+                break
+        return out
+
+
 # ---------------------------------------------------------------------------------
 # the two forms: a single env (a batch of one) and a vector env
 # ---------------------------------------------------------------------------------
@@ -575,6 +765,57 @@ class ShapePress(_SingleFrame):
     transform = ShapePressTransform
 
 
+class Shape3DPress(_SingleFrame):
+    """Shape3D-v0 with a discrete press action in the target's frame, and the press
+    in progress in the observation.
+
+    The target's frame is fixed at reset: the body's own turn about the vertical,
+    which the target shares (each target is the settled body pressed in its own
+    frame; a squeeze presses along its x axis), fitted from the observed surface
+    points to the settled body's (``settled_surface()``). Action
+    ``MultiDiscrete([9, 5])``: ``(site, level)``. Sites 0-4 press the top from
+    above, at the centre and half the body's radius along ``+x, -x, +y, -y`` of the
+    frame, the sphere's underside down to ``level x`` the body's height; sites 5-8
+    press the side at ``+x, -x, +y, -y`` at 0.45 of its height, the sphere's rim in
+    to ``level x`` the body's radius from its centre of mass at reset; levels 0.4,
+    0.5, 0.6, 0.7, 0.8 (height and radius measured at reset; the geometry of
+    ``press_recipe``, which makes the targets). A press, once taken (when none is in
+    progress), runs to its end: the sphere rises where it is to clear the body, goes
+    over (for a side: out to the body's radius plus 1.5 sphere radii, then down),
+    presses in, holds 6 steps and withdraws the way it came; the actions meanwhile
+    are not followed. Each step the wrapper turns the press into the sphere's
+    velocity command toward its next waypoint (at most one control step's move at a
+    time; a waypoint that the arena's bounds keep the sphere from reaching is given
+    up after twice the steps the move takes, plus 10). One policy step is one env
+    step; the env, its reward and success are unchanged.
+
+    Observation (float32, in ``[-2, 2]``; positions in arena units, velocities in
+    units of ``manipulator_speed``; ``R`` turns the world into the frame about the
+    vertical):
+
+    | Index      | Feature                                                       |
+    |------------|---------------------------------------------------------------|
+    | 0 .. 2     | ``R (sphere - centre)`` in the plane, and the sphere's height |
+    | 3 .. 5     | ``R`` sphere velocity                                         |
+    | 6 .. 8     | ``R`` centre-of-mass velocity                                 |
+    | 9, 10      | centre of mass in the plane (world frame, for the walls)      |
+    | 11, 12     | ``cos, sin`` of the frame's x axis                            |
+    | 13, 14     | the body's height and radius at reset                         |
+    | 15         | the centre of mass's height                                   |
+    | 16 .. 47   | the target's extents (the env's, along its 32 directions)     |
+    | 48 .. 56   | the site being pressed (one-hot; zeros when free)             |
+    | 57 .. 65   | presses finished per site (/ 3, at most 2)                    |
+    | 66         | the level being pressed (0 when free)                         |
+    | 67         | ``busy`` (1 while a press is in progress)                     |
+    | 68         | the press's waypoint (/ 6)                                    |
+
+    A site or level out of range, not an integer or not finite raises
+    ``ValueError`` naming the allowed values, and changes nothing.
+    """
+
+    transform = Shape3DPressTransform
+
+
 class ShapePressScript:
     """The reference rule in :class:`ShapePress`'s action space, for one env: press
     the side (of the wrapper's 8) where the body sticks out most (the excess summed
@@ -631,10 +872,17 @@ class ShapePressVector(_VectorFrame):
     transform = ShapePressTransform
 
 
+class Shape3DPressVector(_VectorFrame):
+    """:class:`Shape3DPress` over every copy of a vector env (the same transform)."""
+
+    transform = Shape3DPressTransform
+
+
 WRAPPERS = {"goal_frame": GoalFrame, "goal_frame_3d": GoalFrame3D, "shape_frame": ShapeFrame,
-            "shape_press": ShapePress}
+            "shape_press": ShapePress, "shape3d_press": Shape3DPress}
 VECTOR_WRAPPERS = {"goal_frame": GoalFrameVector, "goal_frame_3d": GoalFrame3DVector,
-                   "shape_frame": ShapeFrameVector, "shape_press": ShapePressVector}
+                   "shape_frame": ShapeFrameVector, "shape_press": ShapePressVector,
+                   "shape3d_press": Shape3DPressVector}
 
 
 def apply_wrappers(env, names):

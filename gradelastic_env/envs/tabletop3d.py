@@ -169,6 +169,13 @@ class Tabletop3DEnv(TabletopEnv):
         state.time = 0.0
         self._settled = state
 
+    def settled_surface(self) -> np.ndarray:
+        """The observed surface points of the body as it settled at construction, in
+        the observation's units (``/ arena_half_size``), ``(S, 3)`` in the observation's
+        order, centred in the table's plane on the centre of mass: the pose every
+        episode starts from before it is turned (by ``yaw``) and moved."""
+        return self._settled.positions[self._surface] / self._half
+
     def _manipulator_height(self, positions: np.ndarray) -> float:
         """The height of the manipulator's centre at the start: a cylinder stands on
         the table; a sphere starts clear above the body's top."""
