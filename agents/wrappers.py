@@ -267,6 +267,18 @@ class ShapeFrameTransform(_FrameTransform):
         return (a[:, :1] * e_in + a[:, 1:] * e_around).astype(np.float32)
 
 
+def _integer_pairs(a: np.ndarray, actions, names: tuple, sizes: tuple) -> np.ndarray:
+    """The ``(B, 2)`` press actions ``a`` as integers, column ``k`` in ``0..sizes[k]-1``;
+    anything else (out of range, not an integer, not finite) raises ``ValueError``
+    naming the columns and their allowed values."""
+    ok = np.isfinite(a) & (a == np.round(a)) & (a >= 0) & (a < np.asarray(sizes))
+    if not ok.all():
+        raise ValueError(f"actions must be ({names[0]}, {names[1]}) integers with {names[0]} in "
+                         f"0..{sizes[0] - 1} and {names[1]} in 0..{sizes[1] - 1}, "
+                         f"got {np.asarray(actions).tolist()}")
+    return a.astype(np.intp)
+
+
 class ShapePressTransform(ShapeFrameTransform):
     """The ``shape_press`` transform (see :class:`ShapePress`), batch-first: the
     observation of :class:`ShapeFrameTransform` plus the press in progress, a discrete
@@ -343,14 +355,8 @@ class ShapePressTransform(ShapeFrameTransform):
         return np.concatenate([head, held.astype(np.float32)], axis=1)
 
     def _press_actions(self, actions) -> np.ndarray:
-        a = self._actions(actions)
-        ok = np.isfinite(a) & (a == np.round(a))
-        side_ok = ok[:, 0] & (a[:, 0] >= 0) & (a[:, 0] < self.sides)
-        depth_ok = ok[:, 1] & (a[:, 1] >= 0) & (a[:, 1] < len(self.depths))
-        if not (side_ok.all() and depth_ok.all()):
-            raise ValueError(f"actions must be (side, depth) integers with side in 0..{self.sides - 1} "
-                             f"and depth in 0..{len(self.depths) - 1}, got {np.asarray(actions).tolist()}")
-        return a.astype(np.intp)
+        return _integer_pairs(self._actions(actions), actions, ("side", "depth"),
+                              (self.sides, len(self.depths)))
 
     def act(self, actions):
         a = self._press_actions(actions)
@@ -443,6 +449,9 @@ class Shape3DPressTransform(_FrameTransform):
 
     @classmethod
     def for_env(cls, raw_space, num_envs, scene):
+        if getattr(scene, "scene_name", None) != "shape3d":
+            raise ValueError("the shape3d_press wrapper drives Shape3D-v0's sphere; allowed env: "
+                             f"GradElastic/Shape3D-v0, got a {type(scene).__name__}")
         cfg = scene.config
         half = cfg["arena_half_size"]
         return cls(raw_space, num_envs, scene.settled_surface(),
@@ -529,15 +538,8 @@ class Shape3DPressTransform(_FrameTransform):
         return np.clip(out, -2.0, 2.0).astype(np.float32)
 
     def _press_actions(self, actions) -> np.ndarray:
-        a = self._actions(actions)
-        n_sites, n_levels = self.action_space.nvec
-        ok = np.isfinite(a) & (a == np.round(a))
-        site_ok = ok[:, 0] & (a[:, 0] >= 0) & (a[:, 0] < n_sites)
-        level_ok = ok[:, 1] & (a[:, 1] >= 0) & (a[:, 1] < n_levels)
-        if not (site_ok.all() and level_ok.all()):
-            raise ValueError(f"actions must be (site, level) integers with site in 0..{n_sites - 1} "
-                             f"and level in 0..{n_levels - 1}, got {np.asarray(actions).tolist()}")
-        return a.astype(np.intp)
+        return _integer_pairs(self._actions(actions), actions, ("site", "level"),
+                              tuple(int(n) for n in self.action_space.nvec))
 
     def act(self, actions):
         a = self._press_actions(actions)

@@ -175,3 +175,9 @@ def test_shape3d_press_refuses_bad_actions_and_changes_nothing():
                                      frame._spent)):
         np.testing.assert_array_equal(before, after)
     np.testing.assert_array_equal(base.world.manipulator_position, sphere)
+
+
+@pytest.mark.parametrize("env_id", ["GradElastic/Shape-v0", "GradElastic/Push3D-v0"])
+def test_shape3d_press_refuses_another_env(env_id):
+    with pytest.raises(ValueError, match="allowed env: GradElastic/Shape3D-v0"):
+        WRAPPERS["shape3d_press"](gym.make(env_id))
