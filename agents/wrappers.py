@@ -467,7 +467,7 @@ class Shape3DPressTransform(_FrameTransform):
 
     def start(self, obs, rows=None):
         rows = self._rows(rows)
-        surface, _, _, c, _, extent = self._split(obs)
+        surface, _, _, c, _, _ = self._split(obs)
         # the frame: the body's own turn about the vertical at reset, which the target
         # shares (each target is the settled body pressed in its own frame, turned
         # with it): the planar rotation that best fits the settled surface points to
@@ -543,7 +543,7 @@ class Shape3DPressTransform(_FrameTransform):
 
     def act(self, actions):
         a = self._press_actions(actions)
-        surface, m, _, c, _, _ = self._split(self._last)
+        m = self._split(self._last)[1]
         out = np.zeros((self.num_envs, 3), dtype=np.float32)
         for b in range(self.num_envs):
             if self._site[b] < 0:  # free: the action's press begins where the sphere is
@@ -556,7 +556,7 @@ class Shape3DPressTransform(_FrameTransform):
                 gap = point - m[b]
                 if self._spent[b] == 0:  # a new waypoint: twice the steps the move takes
                     self._budget[b] = 2 * int(np.abs(gap).max() / self._step) + 10
-                # there (or stuck on the way: the body or the arena's bounds in the way)
+                # there (or kept from it by the arena's bounds: given up)
                 late = self._spent[b] > self._budget[b]
                 if np.abs(gap).max() <= self.arrived or late:
                     if held and self._held[b] < self.hold:

@@ -154,8 +154,9 @@ def test_shape3d_press_runs_a_press_to_its_end_whatever_the_actions():
     assert obs[67] == 0.0 and obs[57] == np.float32(1 / frame.done_scale)  # one press made there
     # it went down to 0.6 of the body's height (the sphere's underside), held, came back up
     height = frame._height[0] * base._half
-    assert lowest == pytest.approx(0.6 * height + base._radius, abs=1e-6)
-    assert base.world.manipulator_position[2] == pytest.approx(height + 1.5 * base._radius, abs=1e-6)
+    near = frame.arrived * base._half  # (the wrapper's arrival tolerance)
+    assert lowest == pytest.approx(0.6 * height + base._radius, abs=near)
+    assert base.world.manipulator_position[2] == pytest.approx(height + 1.5 * base._radius, abs=near)
 
 
 def test_shape3d_press_refuses_bad_actions_and_changes_nothing():

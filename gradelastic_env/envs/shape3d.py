@@ -11,8 +11,7 @@ from .occupancy import grid_iou, occupancy
 from .shape import IouTask
 from .tabletop3d import Tabletop3DEnv
 
-__all__ = ["Shape3DEnv", "TARGETS_3D", "TARGET_DIRECTIONS", "press_recipe", "ScriptedPress",
-           "target_directions"]
+__all__ = ["Shape3DEnv", "TARGETS_3D", "TARGET_DIRECTIONS", "press_recipe", "ScriptedPress"]
 
 # The default target family (the ``targets`` keyword of scenes/shape3d.yaml): a
 # flattened top, dents of two depths, a squeeze from two opposite sides. Each target
@@ -79,9 +78,8 @@ def press_recipe(kind: str, height: float, radius: float, sphere: float) -> list
     return points
 
 
-def target_directions(n: int = TARGET_DIRECTIONS) -> np.ndarray:
-    """``n`` unit vectors spread over the sphere (a Fibonacci lattice), fixed: the
-    directions of the observed target extents, ``(n, 3)``."""
+def _fibonacci_directions(n: int) -> np.ndarray:
+    """``n`` unit vectors spread over the sphere (a Fibonacci lattice), fixed."""
     i = np.arange(n) + 0.5
     z = 1.0 - 2.0 * i / n
     r = np.sqrt(1.0 - z * z)
@@ -187,7 +185,7 @@ class Shape3DEnv(IouTask, Tabletop3DEnv):
             except ValueError as exc:
                 raise ParameterError("targets", f"a list of target kinds ({exc})",
                                      list(self.config["targets"])) from None
-        self._directions = target_directions()
+        self._directions = _fibonacci_directions(TARGET_DIRECTIONS)
         # the IoU grid, in the frame of the body's base centre (under its centre of
         # mass, on the table), wide and tall enough for a flattened or squeezed body
         settled = self._settled.positions
